@@ -1,0 +1,36 @@
+# One-command set-up and checks. `make test` and `make train` each do the whole
+# set-up on first use (a fresh machine needs only Python 3.11 and make).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup spec check-spec lint test train clean
+
+setup: $(STAMP) spec
+
+$(STAMP): requirements.txt pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps --ignore-requires-python cogment==2.10.1
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+spec: $(STAMP)
+	$(PY) -m mtasp.build_spec
+
+check-spec: $(STAMP)
+	$(PY) -m mtasp.build_spec --check
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: setup lint check-spec
+	$(VENV)/bin/pytest
+
+train: setup
+	$(VENV)/bin/mtasp train --preset fetch-reach-quick --run-dir runs/quickstart
+
+clean:
+	rm -rf $(VENV) mtasp/spec/generated

@@ -1,0 +1,23 @@
+"""Goal tasks: the driving simulator (block, racetrack) and FetchReach-style robotics tasks.
+
+``make_task(name, **options)`` builds a task by name; ``task_spec(name, **options)`` gives
+its :class:`TaskSpec` without building a simulator (networks are built from specs).
+"""
+
+from mtasp.tasks.base import (
+    ArraySpec,
+    CoverageGrid,
+    GoalTask,
+    GoalValidity,
+    InvalidActionError,
+    MapGrid,
+    StartState,
+    TaskObservation,
+    TaskSpec,
+)
+from mtasp.tasks.registry import TASK_NAMES, make_task, task_spec
+
+__all__ = [
+    "ArraySpec", "CoverageGrid", "GoalTask", "GoalValidity", "InvalidActionError", "MapGrid",
+    "StartState", "TaskObservation", "TaskSpec", "TASK_NAMES", "make_task", "task_spec",
+]

@@ -1,0 +1,37 @@
+"""Task names -> constructors and static specs.
+
+Each entry maps a name to (factory, spec_function). Simulator modules are imported
+lazily so that `import mtasp.tasks` stays cheap and a learner can get a spec without
+PyBullet or MuJoCo.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+from mtasp.tasks.base import GoalTask, TaskSpec
+
+# name -> (module, factory attribute, spec attribute); filled in by the task modules' authors.
+_TASKS: dict[str, tuple[str, str, str]] = {}
+
+TASK_NAMES: tuple[str, ...] = tuple(_TASKS)
+
+
+def _lookup(name: str, which: int) -> Callable[..., Any]:
+    if name not in _TASKS:
+        known = ", ".join(sorted(_TASKS)) or "(none)"
+        raise ValueError(f"unknown task '{name}'; known tasks: {known}")
+    module = importlib.import_module(_TASKS[name][0])
+    return getattr(module, _TASKS[name][which])
+
+
+def make_task(name: str, **options: Any) -> GoalTask:
+    """Build the task ``name`` with its constructor ``options``."""
+    return _lookup(name, 1)(**options)
+
+
+def task_spec(name: str, **options: Any) -> TaskSpec:
+    """The static spec of task ``name`` (no simulator is built)."""
+    return _lookup(name, 2)(**options)

@@ -1,0 +1,39 @@
+"""The generated Cogment spec matches its sources, and the staleness check notices edits."""
+
+import shutil
+
+import pytest
+
+from mtasp import build_spec
+
+
+def test_generated_spec_is_fresh():
+    assert not build_spec.is_stale(), "run `make spec`"
+
+
+def test_spec_exposes_the_three_actor_classes():
+    from mtasp.spec import cog_settings, pb
+
+    names = [actor_class.name for actor_class in cog_settings.actor_classes]
+    assert names == ["teacher", "student", "intern"]
+    assert cog_settings.environment.config_type is pb.EnvConfig
+    assert cog_settings.trial.config_type is pb.TrialConfig
+
+
+def test_editing_a_proto_makes_the_spec_stale(tmp_path, monkeypatch):
+    protos = tmp_path / "protos"
+    shutil.copytree(build_spec.PROTO_DIR, protos)
+    shutil.copy(build_spec.SPEC_FILE, tmp_path / "cogment.yaml")
+    monkeypatch.setattr(build_spec, "PROTO_DIR", protos)
+    monkeypatch.setattr(build_spec, "SPEC_FILE", tmp_path / "cogment.yaml")
+    assert not build_spec.is_stale()
+    with open(protos / "mtasp.proto", "a") as proto:
+        proto.write("\n// an edit\n")
+    assert build_spec.is_stale()
+    assert build_spec.main(["--check"]) == 1
+
+
+@pytest.mark.parametrize("token", ["mtasp.NoSuchMessage", "other.Action"])
+def test_unknown_spec_types_are_named(token):
+    with pytest.raises(SystemExit, match=token):
+        build_spec._proto_token(token, ["mtasp.proto"])
