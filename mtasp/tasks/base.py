@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ArraySpec:
     """Shape, dtype and (optional) bounds of one array."""
 
@@ -43,6 +43,20 @@ class ArraySpec:
     @property
     def size(self) -> int:
         return int(np.prod(self.shape))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ArraySpec):
+            return NotImplemented
+        return (self.shape == other.shape and self.dtype == other.dtype
+                and _same_bound(self.low, other.low) and _same_bound(self.high, other.high))
+
+    __hash__ = None  # mutable numpy bounds: not hashable
+
+
+def _same_bound(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is b
+    return bool(np.array_equal(a, b))
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,10 @@ from typing import Any
 from mtasp.tasks.base import GoalTask, TaskSpec
 
 # name -> (module, factory attribute, spec attribute); filled in by the task modules' authors.
-_TASKS: dict[str, tuple[str, str, str]] = {}
+_TASKS: dict[str, tuple[str, str, str]] = {
+    "fetch-reach": ("mtasp.tasks.robotics", "make_fetch_reach", "fetch_reach_spec"),
+    "fetch-push": ("mtasp.tasks.robotics", "make_fetch_push", "fetch_push_spec"),
+}
 
 TASK_NAMES: tuple[str, ...] = tuple(_TASKS)
 
