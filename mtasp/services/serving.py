@@ -17,34 +17,62 @@ def bind_host() -> str:
     return os.environ.get("MTASP_BIND_HOST", DEFAULT_BIND_HOST)
 
 
+# gRPC enables SO_REUSEPORT by default, which lets a second server silently share a taken port.
+SERVER_OPTIONS: tuple[tuple[str, int], ...] = (("grpc.so_reuseport", 0),)
+
+
 def add_port(server: grpc.aio.Server, port: int, host: str | None = None) -> int:
-    """Bind ``server`` to ``host:port`` (port 0 picks a free one) and return the bound port."""
+    """Bind ``server`` to ``host:port`` (port 0 picks a free one) and return the bound port.
+
+    Create ``server`` with :data:`SERVER_OPTIONS` so that a taken port is an error.
+    """
     address = f"{host or bind_host()}:{port}"
-    bound = server.add_insecure_port(address)
+    try:
+        bound = server.add_insecure_port(address)
+    except RuntimeError as error:  # grpcio >= 1.6x raises instead of returning 0
+        raise OSError(f"cannot bind {address}: the port is taken or the host is not local") from error
     if bound == 0:
         raise OSError(f"cannot bind {address}: the port is taken or the host is not local")
     return bound
 
 
+class StopSignal:
+    """SIGINT/SIGTERM as an event. Install it *before* reporting readiness, so that a signal
+    sent right after the readiness line stops the service cleanly instead of killing it."""
+
+    def __init__(self) -> None:
+        self._event = asyncio.Event()
+        self._loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._loop.add_signal_handler(sig, self._event.set)
+
+    async def wait(self) -> None:
+        try:
+            await self._event.wait()
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._loop.remove_signal_handler(sig)
+
+
 async def wait_for_stop_signal() -> None:
     """Return when the process receives SIGINT or SIGTERM."""
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    try:
-        await stop.wait()
-    finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.remove_signal_handler(sig)
+    await StopSignal().wait()
 
 
 async def serve_until_signal(server: grpc.aio.Server,
                              on_stop: Callable[[], Awaitable[None]] | None = None,
-                             grace_s: float = 2.0) -> None:
-    """Start ``server``, wait for SIGINT/SIGTERM, run ``on_stop``, then stop the server."""
+                             grace_s: float = 2.0,
+                             on_started: Callable[[], None] | None = None) -> None:
+    """Start ``server``, wait for SIGINT/SIGTERM, run ``on_stop``, then stop the server.
+
+    ``on_started`` runs once the server accepts calls and the signal handlers are in place
+    (e.g. to report readiness).
+    """
+    stop = StopSignal()
     await server.start()
-    await wait_for_stop_signal()
+    if on_started is not None:
+        on_started()
+    await stop.wait()
     if on_stop is not None:
         await on_stop()
     await server.stop(grace_s)
