@@ -4,6 +4,7 @@
 its :class:`TaskSpec` without building a simulator (networks are built from specs).
 """
 
+from mtasp.tasks import gym_env as _gym_env  # noqa: E402, F401, I001 - registers the MTASP/* Gymnasium ids
 from mtasp.tasks.base import (
     ArraySpec,
     CoverageGrid,

@@ -15,6 +15,8 @@ from mtasp.tasks.base import GoalTask, TaskSpec
 
 # name -> (module, factory attribute, spec attribute); filled in by the task modules' authors.
 _TASKS: dict[str, tuple[str, str, str]] = {
+    "driving-block": ("mtasp.tasks.driving", "make_block_task", "block_task_spec"),
+    "driving-racetrack": ("mtasp.tasks.driving", "make_racetrack_task", "racetrack_task_spec"),
     "fetch-reach": ("mtasp.tasks.robotics", "make_fetch_reach", "fetch_reach_spec"),
     "fetch-push": ("mtasp.tasks.robotics", "make_fetch_push", "fetch_push_spec"),
 }
