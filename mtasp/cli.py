@@ -16,17 +16,28 @@ from mtasp.errors import UserError
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "services": ("mtasp.services.cli", "run one of the embedded Cogment services"),
+    "train": ("mtasp.commands.train", "train MT-ASP on the Cogment stack (embedded by default)"),
+    "eval": ("mtasp.commands.evaluate", "success rate on random goals of a run's saved weights"),
+    "plot": ("mtasp.commands.plot", "draw a run's success and coverage plot (plot.png)"),
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mtasp", description=__doc__.splitlines()[0].strip())
-    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, (module_name, help_text) in COMMANDS.items():
+def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str, str]],
+                    dest: str, run_key: str) -> None:
+    """Add one subcommand per ``table`` entry (name -> (module, help)); each module exposes
+    ``add_arguments(parser)`` and ``run(args)``, stored in ``args.<run_key>``."""
+    subparsers = parser.add_subparsers(dest=dest, required=True, metavar=dest.upper())
+    for name, (module_name, help_text) in table.items():
         module = importlib.import_module(module_name)
         subparser = subparsers.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(subparser)
-        subparser.set_defaults(_run=module.run)
+        subparser.set_defaults(**{run_key: module.run})
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mtasp", description="MT-ASP: Multi-Teacher Asymmetric Self-Play, trained on Cogment.")
+    add_subcommands(parser, COMMANDS, dest="command", run_key="_run")
     return parser
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 
 # service -> module exposing add_arguments(parser) and run(args) -> int
 SERVICES: dict[str, tuple[str, str]] = {
@@ -13,12 +12,9 @@ SERVICES: dict[str, tuple[str, str]] = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    subparsers = parser.add_subparsers(dest="service", required=True, metavar="SERVICE")
-    for name, (module_name, help_text) in SERVICES.items():
-        module = importlib.import_module(module_name)
-        subparser = subparsers.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(subparser)
-        subparser.set_defaults(_service_run=module.run)
+    from mtasp.cli import add_subcommands
+
+    add_subcommands(parser, SERVICES, dest="service", run_key="_service_run")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,210 @@
+"""Ticks per second through the embedded orchestrator, against a direct gRPC stream.
+
+Measures, side by side in one run, with tiny payloads (a few bytes per observation/action):
+  1. one trial (one SDK environment, one SDK service actor) through the orchestrator;
+  2. the same SDK actor driven over one direct bidi stream (ServiceActorSP.RunTrial) by a
+     minimal environment loop, with no orchestrator: one round trip per tick;
+  3. the aggregate rate of 8 concurrent trials through the orchestrator.
+Each process is separate (orchestrator, SDK env+actor app, this driver), as in production.
+
+Usage: .venv/bin/python benchmarks/trial_loop.py [--steps 2000] [--trials 8] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import cogment  # noqa: E402
+import grpc  # noqa: E402
+import psutil  # noqa: E402
+from cogment.api import agent_pb2_grpc, common_pb2  # noqa: E402
+
+from mtasp.spec import cog_settings, pb  # noqa: E402
+from tests.helpers.services import ServiceProcess, free_port, port_open, python_script  # noqa: E402
+
+
+async def _bench_environment(session):
+    session.start([("*", pb.Observation(step=0))])
+    async for event in session.all_events():
+        if not event.actions:
+            continue
+        observation = [("*", pb.Observation(step=event.actions[0].tick_id + 1))]
+        if event.type == cogment.EventType.ENDING:
+            session.end(observation)
+        else:
+            session.produce_observations(observation)
+
+
+async def _bench_actor(session):
+    session.start()
+    action = pb.Action(values=b"a")
+    async for event in session.all_events():
+        if event.observation and event.type == cogment.EventType.ACTIVE:
+            session.do_action(action)
+
+
+async def serve_app(port: int) -> None:
+    context = cogment.Context(cog_settings=cog_settings, user_id="bench", prometheus_registry=None)
+    context.register_environment(_bench_environment, "bench")
+    context.register_actor(_bench_actor, "bench", ["student"])
+    await context.serve_all_registered(cogment.ServedEndpoint(port=port))
+
+
+def _params(app: str, steps: int) -> cogment.TrialParameters:
+    raw = common_pb2.TrialParams(max_steps=steps)
+    raw.environment.endpoint = app
+    raw.environment.implementation = "bench"
+    raw.actors.add(name="a", actor_class="student", endpoint=app, implementation="bench")
+    return cogment.TrialParameters(cog_settings, raw_params=raw)
+
+
+async def through_orchestrator(orchestrator: str, app: str, steps: int, trials: int) -> float:
+    """Aggregate ticks/s of ``trials`` concurrent trials of ``steps`` ticks each."""
+    context = cogment.Context(cog_settings=cog_settings, user_id="bench", prometheus_registry=None)
+    controller = context.get_controller(cogment.Endpoint(orchestrator))
+    ids = {f"bench-{time.monotonic_ns()}-{i}" for i in range(trials)}
+    ended = asyncio.Event()
+
+    async def watch() -> None:
+        remaining = set(ids)
+        async for info in controller.watch_trials([cogment.TrialState.ENDED]):
+            remaining.discard(info.trial_id)
+            if not remaining:
+                ended.set()
+                return
+    watcher = asyncio.create_task(watch())
+    await asyncio.sleep(0.2)  # the watch stream is open before the first trial can end
+    started = time.perf_counter()
+    await asyncio.gather(*(controller.start_trial(trial_id_requested=i, trial_params=_params(app, steps))
+                           for i in ids))
+    await asyncio.wait_for(ended.wait(), 600)
+    elapsed = time.perf_counter() - started
+    watcher.cancel()
+    return trials * (steps + 1) / elapsed
+
+
+async def direct_stream(app: str, steps: int) -> float:
+    """Ticks/s of a minimal env loop talking straight to the SDK actor over one bidi stream."""
+    async with grpc.aio.insecure_channel(app.removeprefix("grpc://")) as channel:
+        call = agent_pb2_grpc.ServiceActorSPStub(channel).RunTrial(metadata=(("trial-id", "direct"),))
+        init = common_pb2.ActorRunTrialInput(state=common_pb2.NORMAL)
+        init.init_input.actor_name, init.init_input.actor_class = "a", "student"
+        init.init_input.impl_name = "bench"
+        await call.write(init)
+        await call.read()  # init_output
+        started = time.perf_counter()
+        for tick in range(steps + 1):
+            content = pb.Observation(step=tick).SerializeToString()
+            await call.write(common_pb2.ActorRunTrialInput(
+                state=common_pb2.NORMAL, observation=common_pb2.Observation(tick_id=tick, content=content)))
+            reply = await call.read()
+            assert reply.HasField("action"), reply
+        elapsed = time.perf_counter() - started
+        await call.write(common_pb2.ActorRunTrialInput(state=common_pb2.END))
+        await call.done_writing()
+        call.cancel()
+    return (steps + 1) / elapsed
+
+
+class CpuMeter:
+    """CPU seconds used by a set of processes (to explain throughput on a small machine)."""
+
+    def __init__(self, pids: dict[str, int]) -> None:
+        self._processes = {name: psutil.Process(pid) for name, pid in pids.items()}
+        self._start = self._read()
+
+    def _read(self) -> dict[str, float]:
+        def total(process: psutil.Process) -> float:
+            times = process.cpu_times()
+            children = sum(c.cpu_times().user + c.cpu_times().system for c in process.children(True))
+            return times.user + times.system + children
+        return {name: total(process) for name, process in self._processes.items()}
+
+    def per_tick_ms(self, ticks: int) -> dict[str, float]:
+        now = self._read()
+        used = {name: 1000 * (now[name] - self._start[name]) / ticks for name in now}
+        self._start = now
+        return used
+
+
+async def measure(args: argparse.Namespace, orchestrator: str, app: str,
+                  pids: dict[str, int]) -> dict[str, float]:
+    await through_orchestrator(orchestrator, app, 50, 1)  # warm up channels and imports
+    await direct_stream(app, 50)
+    cpu = CpuMeter(pids)
+    one = await through_orchestrator(orchestrator, app, args.steps, 1)
+    cpu_one = cpu.per_tick_ms(args.steps + 1)
+    direct = await direct_stream(app, args.steps)
+    cpu.per_tick_ms(1)
+    many = await through_orchestrator(orchestrator, app, args.steps // 2, args.trials)
+    cpu_many = cpu.per_tick_ms(args.trials * (args.steps // 2 + 1))
+    figures = {"orchestrator_ticks_per_s": one, "direct_stream_ticks_per_s": direct,
+               "orchestrator_cost_per_tick_vs_direct": direct / one,
+               f"concurrent_{args.trials}_ticks_per_s": many,
+               f"concurrent_{args.trials}_speedup_vs_one": many / one,
+               "cpu_count": psutil.cpu_count(), "load_average_1min": psutil.getloadavg()[0]}
+    for name in pids:
+        figures[f"cpu_ms_per_tick_{name}_one_trial"] = cpu_one[name]
+        figures[f"cpu_ms_per_tick_{name}_concurrent"] = cpu_many[name]
+    return figures
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2000, help="ticks per trial for (1) and (2)")
+    parser.add_argument("--trials", type=int, default=8, help="concurrent trials for (3)")
+    parser.add_argument("--json", type=Path, help="write the figures to this file")
+    parser.add_argument("--profile", type=Path, help="run the orchestrator under cProfile, stats to FILE")
+    parser.add_argument("--serve-app", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.serve_app:
+        asyncio.run(serve_app(args.serve_app))
+        return 0
+    logs = Path(tempfile.mkdtemp(prefix="trial-loop-"))
+    app_port, orch_port = free_port(), free_port()
+    status = logs / "orchestrator.status"
+    app = ServiceProcess("app", python_script(__file__, "--serve-app", str(app_port)), logs)
+    profile = ["-m", "cProfile", "-o", str(args.profile)] if args.profile else []
+    orchestrator_argv = [str(REPO / ".venv/bin/python"), *profile, str(REPO / ".venv/bin/mtasp"),
+                         "services", "orchestrator",
+                         f"--lifecycle_port={orch_port}", f"--actor_port={orch_port}",
+                         f"--status_file={status}", "--log_level=warning"]
+    orchestrator = ServiceProcess("orchestrator", orchestrator_argv, logs)
+    try:
+        app.wait_ready(lambda: port_open(app_port))
+        orchestrator.wait_ready(lambda: status.exists() and "R" in status.read_text())
+        pids = {"orchestrator": orchestrator.pid, "env_and_actor_app": app.pid}
+        figures = asyncio.run(measure(args, f"grpc://127.0.0.1:{orch_port}", f"grpc://127.0.0.1:{app_port}",
+                                      pids))
+    finally:
+        orchestrator.stop()
+        app.stop()
+    figures["steps"] = args.steps
+    print(f"(1) through the orchestrator, 1 trial : {figures['orchestrator_ticks_per_s']:8.0f} ticks/s")
+    print(f"(2) direct bidi stream, no orchestrator: {figures['direct_stream_ticks_per_s']:8.0f} ticks/s")
+    print(f"    cost per tick, (1) vs (2)          : {figures['orchestrator_cost_per_tick_vs_direct']:8.2f}x "
+          f"(target <= 1.5x)")
+    key = f"concurrent_{args.trials}"
+    print(f"(3) {args.trials} concurrent trials, aggregate    : {figures[key + '_ticks_per_s']:8.0f} ticks/s "
+          f"= {figures[key + '_speedup_vs_one']:.2f}x one trial (target >= 2x)")
+    print("    CPU ms per tick (one trial / concurrent): " + ", ".join(
+        f"{name} {figures[f'cpu_ms_per_tick_{name}_one_trial']:.2f} / "
+        f"{figures[f'cpu_ms_per_tick_{name}_concurrent']:.2f}"
+        for name in ("orchestrator", "env_and_actor_app"))
+        + f"; {figures['cpu_count']} CPUs, load average {figures['load_average_1min']:.1f}")
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""One writer per gRPC stream: messages are queued without awaiting and written in order.
+
+grpc.aio allows one pending write per stream; the queue lets the (synchronous) trial state
+machine send from any handler, keeps the order of sends, and never blocks the event loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+import grpc
+
+log = logging.getLogger("mtasp.orchestrator")
+
+_CLOSE = object()
+
+
+class Outbox:
+    """An ordered, non-blocking sender over ``write``; ``close()`` half-closes after the queue."""
+
+    def __init__(self, name: str, write: Callable[[Any], Awaitable[Any]],
+                 done_writing: Callable[[], Awaitable[Any]] | None = None,
+                 on_failure: Callable[[str], None] | None = None) -> None:
+        self.name = name
+        self._write = write
+        self._done_writing = done_writing
+        self._on_failure = on_failure
+        self._queue: asyncio.Queue[Any] = asyncio.Queue()
+        self._closing = False
+        self.broken = False
+        self._task = asyncio.get_running_loop().create_task(self._run(), name=f"outbox {name}")
+
+    def send(self, message: Any) -> None:
+        """Queue ``message``; ignored once the stream is closing or broken."""
+        if not self._closing and not self.broken:
+            self._queue.put_nowait(message)
+
+    def close(self) -> None:
+        """Write what is queued, then half-close the stream."""
+        if not self._closing:
+            self._closing = True
+            self._queue.put_nowait(_CLOSE)
+
+    async def wait_closed(self, timeout: float) -> bool:
+        """Wait until everything queued is written (or the stream broke); False on timeout."""
+        try:
+            await asyncio.wait_for(asyncio.shield(self._task), timeout)
+        except TimeoutError:
+            return False
+        return True
+
+    def cancel(self) -> None:
+        self._task.cancel()
+
+    async def _run(self) -> None:
+        queue = self._queue
+        while True:
+            message = await queue.get()
+            try:
+                if message is _CLOSE:
+                    if self._done_writing is not None:
+                        await self._done_writing()
+                    return
+                await self._write(message)
+            except asyncio.CancelledError:
+                raise
+            except Exception as error:  # the peer went away: grpc raises several kinds here
+                self.broken = True
+                reason = (f"{error.code().name}: {error.details()}" if isinstance(error, grpc.aio.AioRpcError)
+                          else repr(error))
+                log.debug("stream %s: write failed: %s", self.name, reason)
+                if self._on_failure is not None:
+                    self._on_failure(f"write failed: {reason}")
+                return

@@ -1,0 +1,1 @@
+"""Reusable test helpers (service subprocesses, free ports, bounded waits)."""
