@@ -30,7 +30,7 @@ test: setup lint check-spec
 	$(VENV)/bin/pytest
 
 train: setup
-	$(VENV)/bin/mtasp train --preset fetch-reach-quick --run-dir runs/quickstart
+	$(VENV)/bin/mtasp train --preset fetch-reach-quick --run-dir runs/quickstart --overwrite
 
 clean:
 	rm -rf $(VENV) mtasp/spec/generated

@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("mtasp.commands.train", "train MT-ASP on the Cogment stack (embedded by default)"),
     "eval": ("mtasp.commands.evaluate", "success rate on random goals of a run's saved weights"),
     "plot": ("mtasp.commands.plot", "draw a run's success and coverage plot (plot.png)"),
+    "local": ("mtasp.algorithm", "run Algorithm 1 (or a baseline) in one process, without Cogment"),
 }
 
 

@@ -1,0 +1,53 @@
+"""``python -m actors --port P --model-registry URL``: serve the MT-ASP actors until SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+
+import cogment
+import torch
+
+from actors.service import ActorService
+from mtasp.cogment_sdk import configure_logging, make_context, serve_registered
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m actors", description=__doc__.splitlines()[0])
+    parser.add_argument("--port", type=int, default=9003, help="the port to serve on (default 9003)")
+    parser.add_argument("--model-registry", required=True, metavar="URL",
+                        help="the model registry the actors follow, e.g. grpc://127.0.0.1:9002")
+    parser.add_argument("--workers", type=int, default=2, help="policy inference threads (default 2)")
+    parser.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
+                        help="how long a trial waits for the weights it needs (default 120 s)")
+    parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
+    return parser.parse_args(argv)
+
+
+async def serve(args: argparse.Namespace) -> None:
+    context = make_context("mtasp-actors")
+    registry = await context.get_model_registry_v2(cogment.Endpoint(args.model_registry))
+    service = ActorService(registry, args.workers, args.wait_timeout)
+    service.register(context)
+    try:
+        await serve_registered(context, args.port)
+    finally:
+        service.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    configure_logging(args.log_level)
+    # Batch-of-one inference: intra-op threads only contend with the other trials' threads.
+    torch.set_num_threads(1)
+    try:
+        asyncio.run(serve(args))
+    except OSError as error:
+        print(f"actors: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Env steps per second of a FetchReach training run through the full Cogment stack, against
+the in-process Algorithm 1 loop with the same config, and how the stack scales with the
+number of trials in flight.
+
+Each distributed run is a real ``mtasp train`` (orchestrator, model registry, environment,
+actors and trainer as separate processes on 127.0.0.1); its rate is the training env steps
+(``metrics.csv``) over the launcher's wall time (start-up excluded; evaluations and the
+updates included, as in the in-process loop). The in-process rate is the same count over
+``run_algorithm1``'s wall time. Both runs are measured here, side by side, on this machine.
+
+    .venv/bin/python benchmarks/distributed.py --json distributed.json [--episodes 10] [--in-flight 1 2 4 8]
+
+Target: distributed / in-process >= 0.5 at the preset's trials in flight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from mtasp.config.run import load_run_config  # noqa: E402
+from mtasp.metrics import read_table  # noqa: E402
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="fetch-reach-quick")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
+    parser.add_argument("--in-flight", type=int, nargs="+", default=[1, 2, 4, 8], metavar="P")
+    parser.add_argument("--json", type=Path, metavar="FILE", help="write the results here")
+    return parser.parse_args(argv)
+
+
+def in_process(overrides: list[str], preset: str) -> dict:
+    from mtasp.algorithm import run_algorithm1
+
+    config = load_run_config(preset, None, overrides).algorithm()
+    started = time.perf_counter()
+    result = run_algorithm1(config)
+    wall = time.perf_counter() - started
+    counters = result.learner.counters
+    steps = sum(counters[f"{role}_env_steps"] for role in ("teacher", "student", "intern"))
+    return {"env_steps": steps, "wall_s": wall, "env_steps_per_s": steps / wall}
+
+
+def distributed(overrides: list[str], preset: str, in_flight: int, work: Path) -> dict:
+    run_dir = work / f"p{in_flight}"
+    argv = [sys.executable, "-m", "mtasp", "train", "--preset", preset, "--run-dir", str(run_dir),
+            "--no-progress", *[arg for o in [*overrides, f"launcher.trials_in_flight={in_flight}"]
+                               for arg in ("--set", o)]]
+    started = time.perf_counter()
+    done = subprocess.run(argv, cwd=REPO, capture_output=True, text=True)
+    total = time.perf_counter() - started
+    if done.returncode != 0:
+        raise SystemExit(f"mtasp train (P={in_flight}) failed:\n{done.stderr}")
+    launcher = json.loads((run_dir / "launcher_stats.json").read_text())
+    steps = sum(int(row["env_steps"]) for row in read_table(run_dir, "metrics"))
+    return {"trials_in_flight": in_flight, "env_steps": steps, "wall_s": launcher["wall_s"],
+            "env_steps_per_s": steps / launcher["wall_s"], "total_wall_s": total,
+            "startup_and_stop_s": total - launcher["wall_s"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    overrides = [f"curriculum.episodes={args.episodes}", *args.overrides]
+    preset_p = load_run_config(args.preset, None, overrides).launcher.trials_in_flight
+    baseline = in_process(overrides, args.preset)
+    print(f"in-process: {baseline['env_steps_per_s']:.0f} env steps/s ({baseline['env_steps']} steps, "
+          f"{baseline['wall_s']:.1f} s)", flush=True)
+    runs = {}
+    with tempfile.TemporaryDirectory(prefix="mtasp-bench-") as work:
+        for p in sorted(set([*args.in_flight, preset_p])):
+            runs[p] = distributed(overrides, args.preset, p, Path(work))
+            ratio = runs[p]["env_steps_per_s"] / baseline["env_steps_per_s"]
+            overhead = runs[p]["startup_and_stop_s"]
+            print(f"cogment, {p} trials in flight: {runs[p]['env_steps_per_s']:.0f} env steps/s "
+                  f"(ratio to in-process {ratio:.2f}; start-up and stop {overhead:.0f} s)", flush=True)
+    one = runs[min(runs)]["env_steps_per_s"]
+    result = {
+        "benchmark": "distributed", "preset": args.preset, "overrides": overrides,
+        "machine": {"platform": platform.platform(), "python": platform.python_version()},
+        "in_process": baseline, "distributed": list(runs.values()),
+        "ratio_at_preset_in_flight": runs[preset_p]["env_steps_per_s"] / baseline["env_steps_per_s"],
+        "preset_in_flight": preset_p,
+        "scaling_vs_fewest_in_flight": {str(p): r["env_steps_per_s"] / one for p, r in runs.items()},
+        "target_ratio": 0.5,
+    }
+    print(f"ratio at P={preset_p}: {result['ratio_at_preset_in_flight']:.2f} (target >= 0.5)")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""TD3 updates per second on the CPU: the driving student and teacher, and FetchReach.
+
+Each case fills the learner's own replay buffers with synthetic transitions of the task's
+spec (sparse binary maps: a car blob, a few obstacle boxes), then times
+``MTASPLearner._batch`` + ``TD3.update``, i.e. sampling, unpacking the bit-packed maps,
+redrawing the goal channel and one TD3 step (the actor step every ``policy_delay``).
+The student's step includes its demonstration minibatch and the BC term.
+
+    .venv/bin/python benchmarks/updates.py --json updates.json [--seconds 5] [--threads 1 2]
+
+Targets: driving student >= 100 updates/s at batch 128; FetchReach >= 300/s at batch 256.
+The naive full-resolution CNN (``network.map_encoder=cnn``, 3 stride-2 convs 32-64-64) is
+timed beside the pooled encoder, and the ratio printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mtasp.config import MTASPConfig, load_config  # noqa: E402
+from mtasp.learning.learner import MTASPLearner  # noqa: E402
+from mtasp.learning.maps import pack_map  # noqa: E402
+from mtasp.tasks import TaskSpec, task_spec  # noqa: E402
+
+NAIVE_CNN = ["network.map_encoder=cnn", "network.map_channels=[32,64,64]"]
+CASES = [  # (label, task, role, batch, overrides)
+    ("driving student, pooled", "driving-block", "student", 128, []),
+    ("driving student, naive cnn", "driving-block", "student", 128, NAIVE_CNN),
+    ("driving teacher, pooled", "driving-block", "teacher/0", 128, []),
+    ("driving teacher, naive cnn", "driving-block", "teacher/0", 128, NAIVE_CNN),
+    ("fetch-reach student", "fetch-reach", "student", 256, []),
+    ("fetch-reach teacher", "fetch-reach", "teacher/0", 256, []),
+]
+
+
+def synthetic_transitions(spec: TaskSpec, count: int, rng: np.random.Generator, with_goal: bool) -> dict:
+    """Random transitions shaped like ``spec``'s; maps are sparse like the driving maps."""
+    def vectors() -> np.ndarray:
+        return rng.normal(size=(count, *spec.observation.shape)).astype(np.float32)
+
+    data = {"vector": vectors(), "next_vector": vectors(),
+            "action": rng.uniform(-1, 1, (count, *spec.action.shape)).astype(np.float32),
+            "reward": (rng.random(count) < 0.05).astype(np.float32),
+            "terminated": rng.random(count) < 0.05, "truncated": rng.random(count) < 0.02,
+            "teacher": np.zeros(count, np.int16)}
+    if with_goal:
+        low, high = spec.goal.low, spec.goal.high
+        data["goal"] = rng.uniform(low, high, (count, *spec.goal.shape)).astype(np.float32)
+    if spec.occupancy_map is not None:
+        rows, cols = spec.occupancy_map.shape[-2:]
+        maps = np.zeros((count, 2, rows, cols), np.uint8)
+        maps[:, 1, 20:27, 30:37] = 1  # an obstacle box
+        for i, (r, c) in enumerate(rng.integers(0, rows - 3, (count, 2))):
+            maps[i, 0, r:r + 3, c:c + 3] = 1  # the car blob
+        data["map"] = data["next_map"] = pack_map(maps)
+    return data
+
+
+def measure(task: str, agent: str, batch: int, overrides: list[str], threads: int, seconds: float) -> float:
+    config = load_config(MTASPConfig, None, [f"task={task}", f"td3.batch_size={batch}",
+                                             f"torch_threads={threads}", *overrides])
+    spec = task_spec(task)
+    learner = MTASPLearner(spec, config, success_fn=lambda a, d: np.zeros(np.shape(a)[:-1], bool))
+    rng = np.random.default_rng(0)
+    target = learner.agents[agent]
+    target.add(synthetic_transitions(spec, 4096, rng, target.goal_conditioned))
+    if agent == "student":
+        learner.demos.add(synthetic_transitions(spec, 4096, rng, True))
+    bc = config.curriculum.bc_weight if agent == "student" else 0.0
+    for _ in range(5):  # warm-up: allocator, first-call overheads
+        target.td3.update(learner._batch(target), bc)
+    done, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        target.td3.update(learner._batch(target), bc)
+        done += 1
+    return done / (time.perf_counter() - start)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", help="write the figures to this file")
+    parser.add_argument("--seconds", type=float, default=5.0, help="timing window per case")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts")
+    args = parser.parse_args()
+    results = []
+    for threads in args.threads:
+        for label, task, agent, batch, overrides in CASES:
+            rate = measure(task, agent, batch, overrides, threads, args.seconds)
+            results.append({"case": label, "task": task, "agent": agent, "batch": batch,
+                            "threads": threads, "updates_per_s": round(rate, 1)})
+            print(f"{threads} thread(s)  {label:30s} batch {batch:4d}  {rate:8.1f} updates/s", flush=True)
+    print("\npooled encoder vs naive CNN (same batch, same threads):")
+    by_key = {(r["case"], r["threads"]): r["updates_per_s"] for r in results}
+    for threads in args.threads:
+        for role in ("student", "teacher"):
+            fast = by_key[(f"driving {role}, pooled", threads)]
+            slow = by_key[(f"driving {role}, naive cnn", threads)]
+            print(f"  {threads} thread(s) driving {role}: pooled {fast:.1f} vs naive cnn {slow:.1f} updates/s"
+                  f" = {fast / slow:.1f}x")
+    if args.json:
+        meta = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__,
+                "seconds_per_case": args.seconds}
+        Path(args.json).write_text(json.dumps({"meta": meta, "results": results}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,214 @@
+"""The MT-ASP algorithm's configuration: TD3, networks, replay, curriculum, and the run.
+
+Defaults are tuned for FetchReach on a CPU; see ``docs/learning.md`` for where they differ
+from the paper's authors' settings and why. Build one with
+``load_config(MTASPConfig, "run.yaml", ["td3.batch_size=128"])`` or
+``from_dict(MTASPConfig, {...})``; record it with ``save_config``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from mtasp.config.base import ConfigBase
+
+
+@dataclass(frozen=True)
+class TD3Config(ConfigBase):
+    """TD3 (Fujimoto et al., 2018) hyper-parameters, shared by every agent."""
+
+    batch_size: int = 256
+    """Minibatch size drawn from an agent's own replay buffer for each update."""
+    discount: float = 0.98
+    """RL discount factor of the TD target (called gamma in TD3; the paper's gamma is a reward)."""
+    tau: float = 0.05
+    """Soft target update rate: target <- tau * online + (1 - tau) * target after each actor update."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of every PolicyNet."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of every CriticNet."""
+    policy_delay: int = 2
+    """Critic updates per actor (and target) update."""
+    target_noise: float = 0.2
+    """Std of the target policy smoothing noise, as a fraction of the action half-range."""
+    target_noise_clip: float = 0.5
+    """Clip of the target policy smoothing noise, as a fraction of the action half-range."""
+    exploration_sigma: float = 0.2
+    """Std of the Gaussian exploration noise actors add, as a fraction of the action half-range."""
+    action_l2: float = 0.05
+    """Weight of the mean squared normalised (post-tanh) action in the actor loss, against
+    saturation at the bounds (the HER baselines' ``action_l2``; they use 1.0 with Q-values
+    about 50x larger than MT-ASP's, whose returns are at most beta)."""
+
+    def validate(self) -> None:
+        if self.batch_size < 1:
+            self.fail("batch_size", f"must be >= 1, got {self.batch_size}")
+        if not 0.0 <= self.discount < 1.0:
+            self.fail("discount", f"must be in [0, 1), got {self.discount}")
+        if not 0.0 < self.tau <= 1.0:
+            self.fail("tau", f"must be in (0, 1], got {self.tau}")
+        for name in ("actor_lr", "critic_lr"):
+            if getattr(self, name) <= 0.0:
+                self.fail(name, f"must be > 0, got {getattr(self, name)}")
+        if self.policy_delay < 1:
+            self.fail("policy_delay", f"must be >= 1, got {self.policy_delay}")
+        for name in ("target_noise", "target_noise_clip", "exploration_sigma", "action_l2"):
+            if getattr(self, name) < 0.0:
+                self.fail(name, f"must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class NetworkConfig(ConfigBase):
+    """PolicyNet / CriticNet architecture (``mtasp.learning.networks``)."""
+
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    """Widths of the MLP torso of every PolicyNet and CriticNet (64-64 as the RL Zoo's FetchReach
+    settings; ~3x the updates/s of 256-256 on a CPU)."""
+    map_encoder: Literal["pooled", "cnn"] = "pooled"
+    """Occupancy-map encoder: "pooled" (block max-pool, then linear or small convs; fast on a CPU) or
+    "cnn" (the authors' style of full-resolution strided CNN, kept for comparison)."""
+    map_pool: int = 5
+    """Block size of the "pooled" encoder's max-pool (75x75 -> 15x15 with 5)."""
+    map_channels: tuple[int, ...] = ()
+    """Channels of the map encoder's 3x3 conv layers: for "pooled", none (a linear layer on the
+    flattened pooled map) or a few (the last one has stride 2); for "cnn", each has stride 2."""
+    map_features: int = 64
+    """Width of the map encoder's output, concatenated to the vector inputs."""
+    normalize_inputs: bool = True
+    """Standardise vector inputs with running mean/std statistics (stored with the weights)."""
+    normalize_clip: float = 5.0
+    """Clip of the standardised vector inputs."""
+
+    def validate(self) -> None:
+        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
+            self.fail("hidden_sizes", f"must be a non-empty list of positive widths, got {self.hidden_sizes}")
+        if self.map_pool < 1:
+            self.fail("map_pool", f"must be >= 1, got {self.map_pool}")
+        if self.map_channels and min(self.map_channels) < 1:
+            self.fail("map_channels", f"must be positive widths, got {self.map_channels}")
+        if self.map_encoder == "cnn" and not self.map_channels:
+            self.fail("map_channels", "the \"cnn\" encoder needs at least one conv layer")
+        if self.map_features < 1:
+            self.fail("map_features", f"must be >= 1, got {self.map_features}")
+        if self.normalize_clip <= 0.0:
+            self.fail("normalize_clip", f"must be > 0, got {self.normalize_clip}")
+
+
+@dataclass(frozen=True)
+class BufferConfig(ConfigBase):
+    """Replay buffers (``mtasp.learning.replay``): one per agent, plus the demonstrations."""
+
+    capacity: int = 1_000_000
+    """Transitions each agent's buffer holds before the oldest are overwritten."""
+    demo_capacity: int = 1_000_000
+    """Transitions the student's separate demonstration buffer holds."""
+    hindsight: Literal["none", "final", "future"] = "future"
+    """Hindsight relabelling of the student's and intern's own attempts (not in the paper; a
+    documented deviation): "final" adds a failed attempt relabelled with its final achieved goal,
+    "future" adds ``hindsight_goals`` copies of every step relabelled with goals achieved later
+    in the attempt (HER); "none" is the paper's setting."""
+    hindsight_goals: int = 4
+    """Relabelled copies per transition with ``hindsight="future"``."""
+
+    def validate(self) -> None:
+        for name in ("capacity", "demo_capacity", "hindsight_goals"):
+            if getattr(self, name) < 1:
+                self.fail(name, f"must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class CurriculumConfig(ConfigBase):
+    """Algorithm 1: who sets the goals, the rewards, the BC loss, and the update budget."""
+
+    mode: Literal["teachers", "none"] = "teachers"
+    """"teachers": MT-ASP (``n_teachers`` = 1 is ASP); "none": the no-curriculum baseline, where
+    the student attempts random goals and no teacher plays."""
+    n_teachers: int = 1
+    """N, the number of teachers."""
+    goals_per_teacher: int = 4
+    """m, goals each teacher sets per episode; keep N * m fixed when comparing N."""
+    episodes: int = 100
+    """Episodes of Algorithm 1 (each: N * m rollouts, then the updates)."""
+    student_step_budget: int = 0
+    """Stop early, after the episode in which the student's environment steps reach this many
+    (0: no budget; run every episode). Comparisons at equal student experience use it."""
+    eval_every: int = 5
+    """Evaluate the student (and intern) on random goals every this many episodes."""
+    eval_episodes: int = 20
+    """Random-goal evaluation episodes per evaluation; success rate = successes / this."""
+    alpha: float = 1.0
+    """Teacher reward magnitude: -alpha when the student reaches a valid goal, +alpha when not."""
+    beta: float | None = None
+    """Student reward on reaching the goal (R_S); None uses the task's ``success_reward``."""
+    gamma: float = 2.0
+    """Teacher penalty for an invalid goal (-gamma); must exceed alpha."""
+    teacher_steps: int = 5
+    """Length of a teacher phase (the teacher has no stop action, as in the paper). 5 suits
+    FetchReach, whose goal box is +/-15 cm (3 full-speed steps): with 50 steps most early goals
+    land outside it. The authors' driving teacher drove 251 steps."""
+    student_steps: int = 50
+    """Step limit of a student (or intern, or evaluation) phase; it ends early on success."""
+    bc_weight: float = 0.05
+    """beta_BC, weight of the student's behaviour-cloning loss (0 turns it off)."""
+    bc_mode: Literal["demonstration", "teacher_policy"] = "demonstration"
+    """"demonstration": BC on the teacher's recorded actions relabelled with its goal;
+    "teacher_policy": the authors' form, the teacher's current actor on the student's states."""
+    demo_batch_size: int = 64
+    """Demonstration minibatch per student update (BC loss, and RL loss with ``demos_in_rl``)."""
+    demos_in_rl: bool = True
+    """Also train the student's critic and actor on the relabelled demonstrations."""
+    student_updates_per_episode: int = 100
+    """Student (and intern) updates per episode, whatever N (the authors' count grew with N)."""
+    teacher_updates_per_goal: int = 25
+    """Updates of teacher k per goal it set in the episode (m * this per teacher)."""
+    train_intern: bool = False
+    """Also run and train the intern: the student's architecture and RL loss, no BC, no demos."""
+
+    def validate(self) -> None:
+        for name in ("n_teachers", "goals_per_teacher", "episodes", "eval_every", "eval_episodes",
+                     "teacher_steps", "student_steps", "demo_batch_size"):
+            if getattr(self, name) < 1:
+                self.fail(name, f"must be >= 1, got {getattr(self, name)}")
+        for name in ("student_updates_per_episode", "teacher_updates_per_goal", "student_step_budget"):
+            if getattr(self, name) < 0:
+                self.fail(name, f"must be >= 0, got {getattr(self, name)}")
+        if self.alpha <= 0.0:
+            self.fail("alpha", f"must be > 0, got {self.alpha}")
+        if self.beta is not None and self.beta <= 0.0:
+            self.fail("beta", f"must be > 0 (or null for the task's success reward), got {self.beta}")
+        if self.gamma <= self.alpha:
+            self.fail("gamma", f"must be greater than alpha ({self.alpha}), got {self.gamma}")
+        if self.bc_weight < 0.0:
+            self.fail("bc_weight", f"must be >= 0, got {self.bc_weight}")
+
+
+@dataclass(frozen=True)
+class MTASPConfig(ConfigBase):
+    """One MT-ASP run: the task, the seed, and every algorithm setting."""
+
+    task: str = "fetch-reach"
+    """Registered task name (``mtasp.tasks.TASK_NAMES``)."""
+    seed: int = 0
+    """Seeds numpy, torch, the task's start states and every agent's exploration noise."""
+    torch_threads: int = 1
+    """torch intra-op threads for the learner (1 is fastest for these small nets when cores are
+    shared; see benchmarks/updates.py)."""
+    device: str = "cpu"
+    """torch device of the learner's networks ("cpu", "cuda", ...); actors always use the CPU."""
+    td3: TD3Config = field(default_factory=TD3Config)
+    """TD3 hyper-parameters."""
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    """Network architecture."""
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    """Replay buffers."""
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    """Algorithm 1 settings."""
+
+    def validate(self) -> None:
+        if not self.task:
+            self.fail("task", "must name a registered task")
+        if self.seed < 0:
+            self.fail("seed", f"must be >= 0, got {self.seed}")
+        if self.torch_threads < 1:
+            self.fail("torch_threads", f"must be >= 1, got {self.torch_threads}")

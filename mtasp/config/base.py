@@ -1,0 +1,283 @@
+"""Generic machinery for typed, frozen configs.
+
+A config is a tree of frozen dataclasses. Every field carries a type annotation and a
+docstring (the string literal under it, as in CleanRL's ``Args``); :func:`field_docs`
+reads them back for ``--help`` text and docs. One way in:
+
+* :func:`from_dict` builds a config from plain data (YAML/JSON), checking every value's type
+  and rejecting unknown keys, with errors that name the dotted field path
+  (``td3.batch_size: expected int, got 'abc'``);
+* :func:`apply_overrides` folds ``--set a.b=c`` strings (YAML scalars) into that data;
+* :func:`load_config` = file + overrides + :func:`from_dict`.
+
+Cross-field rules live in each class's ``validate()`` and run from ``__post_init__``
+(see :class:`ConfigBase`), so a config built in code is checked exactly like one read
+from a file. :func:`to_dict` gives the plain data back, to record next to results.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import json
+import textwrap
+import types
+import typing
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, Literal, TypeVar, Union
+
+import yaml
+
+from mtasp.errors import UserError
+
+C = TypeVar("C", bound="ConfigBase")
+
+
+class ConfigError(UserError):
+    """A config value is missing, unknown, mistyped or out of range; the message names its path."""
+
+
+class ConfigBase:
+    """Mixin for config dataclasses: ``validate()`` runs after construction.
+
+    Subclasses are ``@dataclass(frozen=True)`` and override :meth:`validate`, raising
+    :class:`ConfigError` via :meth:`fail` with the field's own name; :func:`from_dict`
+    prefixes the path of the enclosing config.
+    """
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Check cross-field and range constraints; raise :class:`ConfigError` if violated."""
+
+    def fail(self, field_name: str, message: str) -> typing.NoReturn:
+        raise ConfigError(f"{field_name}: {message}")
+
+
+# --------------------------------------------------------------------------- building
+
+
+def from_dict(cls: type[C], data: Mapping[str, Any] | None, path: str = "") -> C:
+    """Build the config ``cls`` from plain data; missing keys take their defaults."""
+    data = {} if data is None else data
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path or '<root>'}: expected a mapping, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise ConfigError(f"{where}: unknown key; known keys: {', '.join(fields)}")
+    hints = typing.get_type_hints(cls)
+    values = {name: _convert(hints[name], data[name], _join(path, name)) for name in data}
+    try:
+        return cls(**values)
+    except ConfigError as error:
+        raise ConfigError(f"{_join(path, str(error))}") from None
+
+
+def _join(path: str, name: str) -> str:
+    return f"{path}.{name}" if path else name
+
+
+def _type_name(annotation: Any) -> str:
+    return getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
+
+
+def _convert(annotation: Any, value: Any, path: str) -> Any:
+    """Check ``value`` against ``annotation`` and convert it (lists -> tuples, int -> float)."""
+    origin = typing.get_origin(annotation)
+    if dataclasses.is_dataclass(annotation):
+        return from_dict(annotation, value, path)
+    if origin in (Union, types.UnionType):
+        options = typing.get_args(annotation)
+        if value is None and type(None) in options:
+            return None
+        for option in (o for o in options if o is not type(None)):
+            try:
+                return _convert(option, value, path)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{path}: expected {_type_name(annotation)}, got {value!r}")
+    if origin is Literal:
+        choices = typing.get_args(annotation)
+        if value not in choices:
+            raise ConfigError(f"{path}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
+        return value
+    if origin is tuple:
+        return _convert_tuple(annotation, value, path)
+    return _convert_scalar(annotation, value, path)
+
+
+def _convert_tuple(annotation: Any, value: Any, path: str) -> tuple:
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"{path}: expected a list, got {value!r}")
+    args = typing.get_args(annotation)
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+    if len(args) != len(value):
+        raise ConfigError(f"{path}: expected {len(args)} items, got {len(value)}")
+    return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+
+
+def _convert_scalar(annotation: Any, value: Any, path: str) -> Any:
+    # bool is a subclass of int in Python: reject True for an int field and 1 for a bool one.
+    if annotation is bool:
+        ok = isinstance(value, bool)
+    elif annotation is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif annotation is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif annotation is str:
+        ok = isinstance(value, str)
+    else:
+        raise TypeError(f"{path}: unsupported config annotation {annotation!r}")
+    if not ok:
+        raise ConfigError(f"{path}: expected {_type_name(annotation)}, got {value!r}")
+    return value
+
+
+# --------------------------------------------------------------------------- overrides and files
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``"td3.batch_size=128"`` -> ``(["td3", "batch_size"], 128)``; the value is a YAML scalar."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"override {text!r}: expected KEY=VALUE, e.g. td3.batch_size=128")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{key.strip()}: cannot parse {raw!r} as YAML: {error}") from None
+    return key.strip().split("."), value
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """A copy of ``data`` with every ``a.b=c`` override set (unknown keys fail in from_dict)."""
+    result = json.loads(json.dumps(dict(data)))  # deep copy of plain data
+    for text in overrides:
+        keys, value = parse_override(text)
+        node = result
+        for i, key in enumerate(keys[:-1]):
+            child = node.setdefault(key, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{'.'.join(keys[:i + 1])}: is a value, cannot set {keys[i + 1]!r} in it")
+            node = child
+        node[keys[-1]] = value
+    return result
+
+
+def read_file(path: str | Path) -> dict[str, Any]:
+    """Plain data from a YAML or JSON file (JSON is YAML)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ConfigError(f"cannot read config file {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"config file {path} is not valid YAML: {error}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: expected a mapping at the top level")
+    return data
+
+
+def load_config(cls: type[C], path: str | Path | None = None, overrides: Iterable[str] = ()) -> C:
+    """Defaults, then the file at ``path`` (if any), then ``--set`` overrides, validated."""
+    data = read_file(path) if path is not None else {}
+    return from_dict(cls, apply_overrides(data, overrides))
+
+
+# --------------------------------------------------------------------------- recording
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """Plain, YAML/JSON-safe data of a config tree (tuples become lists)."""
+    config = unwrap(config)
+    return {f.name: _plain(getattr(config, f.name)) for f in dataclasses.fields(config)}
+
+
+def _plain(value: Any) -> Any:
+    value = unwrap(value)
+    if dataclasses.is_dataclass(value):
+        return to_dict(value)
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def save_config(config: Any, path: str | Path) -> None:
+    """Write ``config`` as YAML (``.yaml``/``.yml``) or JSON (anything else)."""
+    path = Path(path)
+    data = to_dict(config)
+    if path.suffix in (".yaml", ".yml"):
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+    else:
+        path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's docstring (the string literal right below it in the class body)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, following in zip(body, body[1:], strict=False):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+                and isinstance(following.value.value, str)):
+            docs[node.target.id] = inspect.cleandoc(following.value.value)
+    return docs
+
+
+def leaf_paths(cls: type, prefix: str = "") -> list[str]:
+    """Dotted paths of every non-config field of ``cls``, depth first."""
+    hints = typing.get_type_hints(cls)
+    paths: list[str] = []
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            paths += leaf_paths(hints[f.name], _join(prefix, f.name))
+        else:
+            paths.append(_join(prefix, f.name))
+    return paths
+
+
+# --------------------------------------------------------------------------- read tracking
+
+
+class ReadTracker:
+    """A read-only view of a config that records which fields the code reads.
+
+    ``tracked = ReadTracker(config)``; pass ``tracked`` wherever the config goes; then
+    ``tracked.reads`` holds the dotted paths of every leaf field read. It answers "does
+    this field do anything?" (Acme shipped two fields that did nothing). :func:`to_dict`
+    and :func:`unwrap` look through it without recording.
+    """
+
+    def __init__(self, config: Any, prefix: str = "", reads: set[str] | None = None) -> None:
+        object.__setattr__(self, "_config", config)
+        object.__setattr__(self, "_prefix", prefix)
+        object.__setattr__(self, "reads", set() if reads is None else reads)
+
+    def __getattr__(self, name: str) -> Any:
+        value = getattr(self._config, name)
+        path = _join(self._prefix, name)
+        if dataclasses.is_dataclass(value):
+            return ReadTracker(value, path, self.reads)
+        if name in {f.name for f in dataclasses.fields(self._config)}:
+            self.reads.add(path)
+        return value
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise dataclasses.FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __repr__(self) -> str:
+        return f"ReadTracker({self._config!r})"
+
+
+def unwrap(config: Any) -> Any:
+    """The config behind a :class:`ReadTracker` (or ``config`` itself)."""
+    return object.__getattribute__(config, "_config") if isinstance(config, ReadTracker) else config

@@ -1,0 +1,146 @@
+"""The configuration of a distributed training run: the algorithm, the launcher, the services.
+
+A :class:`RunConfig` is an :class:`~mtasp.config.algorithm.MTASPConfig` (task, seed, TD3,
+networks, buffers, curriculum) plus two sections of its own:
+
+* ``launcher``: how Algorithm 1 is run as Cogment trials (trials in flight, timeouts);
+* ``services``: where the services are. An empty endpoint means "start it here" (the
+  embedded default); a ``grpc://host:port`` endpoint means "use the one running there".
+
+Presets live in ``mtasp/config/presets/NAME.yaml``; :func:`load_run_config` applies a
+preset, then a YAML file, then ``--set a.b=c`` overrides, and validates the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mtasp.config.algorithm import MTASPConfig
+from mtasp.config.base import ConfigBase, ConfigError, apply_overrides, from_dict, read_file
+
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+_ENDPOINT = re.compile(r"^grpc://[^\s/:]+:(\d{1,5})$")
+SERVICE_NAMES = ("orchestrator", "model_registry", "environment", "actors", "datalog")
+
+
+@dataclass(frozen=True)
+class LauncherConfig(ConfigBase):
+    """How the launcher runs Algorithm 1 as Cogment trials."""
+
+    trials_in_flight: int = 4
+    """P: trials running at once (training and evaluation alike)."""
+    trial_timeout_s: float = 300.0
+    """A trial still running after this long is terminated and the run stops with an error."""
+    publish_timeout_s: float = 300.0
+    """How long to wait, after an episode's last trial, for the trainer to publish its weights."""
+    max_inactivity_s: int = 60
+    """Cogment's ``max_inactivity``: the orchestrator ends a trial silent for this long."""
+    connect_timeout_s: float = 10.0
+    """How long the launcher waits for each service to answer before it gives up on the run."""
+
+    def validate(self) -> None:
+        if self.trials_in_flight < 1:
+            self.fail("trials_in_flight", f"must be >= 1, got {self.trials_in_flight}")
+        for name in ("trial_timeout_s", "publish_timeout_s", "connect_timeout_s"):
+            if getattr(self, name) <= 0:
+                self.fail(name, f"must be > 0, got {getattr(self, name)}")
+        if self.max_inactivity_s < 1:
+            self.fail("max_inactivity_s", f"must be >= 1, got {self.max_inactivity_s}")
+
+
+@dataclass(frozen=True)
+class ServicesConfig(ConfigBase):
+    """Where the services are: an empty endpoint starts that service here, as a process."""
+
+    orchestrator: str = ""
+    """Lifecycle endpoint of a running Cogment orchestrator, ``grpc://host:port``."""
+    model_registry: str = ""
+    """Endpoint of a running Cogment model registry (v2 API)."""
+    environment: str = ""
+    """Endpoint of a running MT-ASP environment service (``python -m environment``)."""
+    actors: str = ""
+    """Endpoint of a running MT-ASP actor service (``python -m actors``)."""
+    datalog: str = ""
+    """Endpoint of a running MT-ASP trainer (``python -m trainer``), the trials' datalog."""
+    environment_workers: int = 2
+    """Threads the environment service steps simulators on (trials keep moving meanwhile)."""
+    actor_workers: int = 2
+    """Threads the actor service runs policy inference on."""
+    startup_timeout_s: float = 60.0
+    """How long a service started here may take to accept connections."""
+    stop_timeout_s: float = 60.0
+    """How long a service may take to stop cleanly (the trainer writes its results) before it is killed."""
+
+    def validate(self) -> None:
+        for name in SERVICE_NAMES:
+            url = getattr(self, name)
+            if url and not valid_endpoint(url):
+                self.fail(name, f"expected an endpoint like grpc://127.0.0.1:9000, got {url!r}")
+        for name in ("environment_workers", "actor_workers"):
+            if getattr(self, name) < 1:
+                self.fail(name, f"must be >= 1, got {getattr(self, name)}")
+        for name in ("startup_timeout_s", "stop_timeout_s"):
+            if getattr(self, name) <= 0:
+                self.fail(name, f"must be > 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class RunConfig(MTASPConfig):
+    """One distributed MT-ASP run: the algorithm (see MTASPConfig), the launcher and the services."""
+
+    launcher: LauncherConfig = field(default_factory=LauncherConfig)
+    """How Algorithm 1 runs as trials."""
+    services: ServicesConfig = field(default_factory=ServicesConfig)
+    """Where the services are."""
+
+    def algorithm(self) -> MTASPConfig:
+        """The algorithm part alone (what the learner and the in-process loop take)."""
+        return MTASPConfig(**{f.name: getattr(self, f.name) for f in dataclasses.fields(MTASPConfig)})
+
+    def validate(self) -> None:
+        super().validate()
+        from mtasp.tasks.registry import TASK_NAMES
+
+        if self.task not in TASK_NAMES:
+            self.fail("task", f"unknown task '{self.task}'; known tasks: {', '.join(sorted(TASK_NAMES))}")
+
+
+def valid_endpoint(url: str) -> bool:
+    """``grpc://host:port`` with a port in 1..65535."""
+    match = _ENDPOINT.match(url)
+    return bool(match) and 0 < int(match.group(1)) < 65536
+
+
+def preset_names() -> list[str]:
+    return sorted(path.stem for path in PRESET_DIR.glob("*.yaml"))
+
+
+def preset_data(name: str) -> dict:
+    """The plain data of preset ``name``; :class:`ConfigError` listing the presets if unknown."""
+    path = PRESET_DIR / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"unknown preset '{name}'; known presets: {', '.join(preset_names())}")
+    return read_file(path)
+
+
+def merge(base: dict, update: dict) -> dict:
+    """``update`` folded into ``base``, section by section (a new dict)."""
+    result = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(result.get(key), dict):
+            result[key] = merge(result[key], value)
+        else:
+            result[key] = value
+    return result
+
+
+def load_run_config(preset: str | None = None, path: str | Path | None = None,
+                    overrides: list[str] | tuple[str, ...] = ()) -> RunConfig:
+    """Defaults, then the preset, then the file at ``path``, then ``--set`` overrides."""
+    data: dict = preset_data(preset) if preset else {}
+    if path is not None:
+        data = merge(data, read_file(path))
+    return from_dict(RunConfig, apply_overrides(data, overrides))

@@ -1,0 +1,81 @@
+"""Inference-only policies, as actor services run them: one PolicyNet, weights in, actions out.
+
+``Policy(spec, role, network_config)`` builds the network from the spec alone;
+``load_bytes`` takes the safetensors bytes that :meth:`MTASPLearner.policy_bytes` (or the
+model registry) hands out, and ``version`` is the learner's integer version of them, so an
+actor can report the policy lag of every action it takes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mtasp.config.algorithm import NetworkConfig
+from mtasp.learning import weights
+from mtasp.learning.maps import network_maps
+from mtasp.learning.networks import ActionScaler, PolicyNet, check_role, is_goal_conditioned, map_block
+from mtasp.tasks.base import TaskObservation, TaskSpec
+
+
+def observation_inputs(spec: TaskSpec, role: str, observation: TaskObservation,
+                       block: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """A batch of one: the (vector, map) inputs of ``role``'s networks for ``observation``.
+
+    The map is pooled by ``block`` and its goal channel redrawn from the desired goal,
+    exactly as the learner does for stored transitions, so acting and training see the
+    same input.
+    """
+    parts = [observation.vector]
+    if is_goal_conditioned(role):
+        if observation.desired_goal is None:
+            raise ValueError(f"the {role} needs an observation with a desired goal")
+        parts.append(observation.desired_goal)
+    vector = torch.from_numpy(np.concatenate(parts).astype(np.float32))[None]
+    if spec.occupancy_map is None:
+        return vector, None
+    goal = observation.desired_goal[None] if is_goal_conditioned(role) else None
+    maps = network_maps(spec, block, np.asarray(observation.occupancy_map[None, :2], dtype=np.uint8), goal)
+    return vector, torch.from_numpy(maps).to(torch.float32)
+
+
+def policy_metadata(spec: TaskSpec, role: str, version: int) -> dict[str, str]:
+    return {"kind": "policy", "task": spec.name, "role": role, "version": str(version)}
+
+
+class Policy:
+    """A deterministic TD3 actor with Gaussian exploration, on the CPU."""
+
+    def __init__(self, spec: TaskSpec, role: str, network_config: NetworkConfig) -> None:
+        self.spec, self.role = spec, check_role(role)
+        self.net = PolicyNet(spec, role, network_config).eval().requires_grad_(False)
+        self.scaler = ActionScaler(spec)
+        self.block = map_block(network_config)
+        self.version = 0
+
+    @torch.no_grad()
+    def act(self, obs: TaskObservation, explore_sigma: float, rng: np.random.Generator) -> np.ndarray:
+        """The action for ``obs`` in the task's units, clipped to its bounds.
+
+        ``explore_sigma`` is the std of the Gaussian noise, as a fraction of the action
+        half-range (0 for evaluation).
+        """
+        action = self.net(*observation_inputs(self.spec, self.role, obs, self.block))[0].numpy()
+        if explore_sigma > 0.0:
+            action = np.clip(action + rng.normal(0.0, explore_sigma, action.shape), -1.0, 1.0)
+        return self.scaler.to_env(action)
+
+    def to_bytes(self) -> bytes:
+        return weights.to_bytes({"policy": self.net}, policy_metadata(self.spec, self.role, self.version))
+
+    def load_bytes(self, data: bytes) -> None:
+        """Load weights from :meth:`to_bytes` / ``MTASPLearner.policy_bytes``; sets ``version``."""
+        meta = weights.metadata_of(data)
+        role = meta.get("role", "")
+        # A student's weights fit an intern's network and back: same inputs, same shapes.
+        if (meta.get("kind") != "policy" or role not in ("teacher", "student", "intern")
+                or is_goal_conditioned(role) != is_goal_conditioned(self.role)):
+            raise ValueError(f"these weights are a {role or '?'} {meta.get('kind', '?')}, "
+                             f"not a {self.role} policy")
+        weights.from_bytes({"policy": self.net}, data, f"{self.role} policy")
+        self.version = int(meta.get("version", 0))

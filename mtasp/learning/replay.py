@@ -1,0 +1,103 @@
+"""Uniform replay: a fixed-capacity ring of named, typed arrays.
+
+One :class:`ReplayBuffer` per agent (each teacher, the student, the intern), plus one for
+the student's demonstrations, kept apart so the BC loss only ever sees the teachers'
+actions. Fields are declared up front (:func:`transition_fields`), so memory is allocated
+once; maps are stored bit-packed (``mtasp.learning.maps``). Sampling is uniform with
+replacement, from a seeded generator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from mtasp.learning.maps import packed_size
+from mtasp.tasks.base import TaskSpec
+
+Transitions = dict[str, np.ndarray]
+"""A batch of transitions: field name -> array with the batch on axis 0."""
+
+
+def transition_fields(spec: TaskSpec, with_goal: bool) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """The stored fields of one agent's transitions, with their shapes and dtypes.
+
+    ``vector``/``next_vector`` are the task's state vectors, ``goal`` the (possibly
+    relabelled) desired goal of goal-conditioned agents, ``map``/``next_map`` the packed
+    car/obstacle channels, ``action`` the action normalised to [-1, 1], ``teacher`` the index
+    of the teacher whose goal it was (-1: none), used by the authors' BC form.
+    """
+    obs, act = spec.observation.shape, spec.action.shape
+    fields: dict[str, tuple[tuple[int, ...], np.dtype]] = {
+        "vector": (obs, np.dtype(np.float32)),
+        "next_vector": (obs, np.dtype(np.float32)),
+        "action": (act, np.dtype(np.float32)),
+        "reward": ((), np.dtype(np.float32)),
+        "terminated": ((), np.dtype(bool)),
+        "truncated": ((), np.dtype(bool)),
+        "teacher": ((), np.dtype(np.int16)),
+    }
+    if with_goal:
+        fields["goal"] = (spec.goal.shape, np.dtype(np.float32))
+    if spec.occupancy_map is not None:
+        fields["map"] = ((packed_size(spec),), np.dtype(np.uint8))
+        fields["next_map"] = ((packed_size(spec),), np.dtype(np.uint8))
+    return fields
+
+
+class ReplayBuffer:
+    """A ring buffer of transitions; once full, new transitions overwrite the oldest."""
+
+    def __init__(self, fields: Mapping[str, tuple[tuple[int, ...], np.dtype]], capacity: int,
+                 rng: np.random.Generator) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.capacity = capacity
+        # np.zeros maps pages lazily: an unfilled 1e6-transition buffer costs no memory.
+        self._data = {name: np.zeros((capacity, *shape), dtype) for name, (shape, dtype) in fields.items()}
+        self._rng = rng
+        self._next = 0      # where the next transition goes
+        self._size = 0
+        self.added = 0      # transitions ever added (the size stops at capacity)
+
+    def __len__(self) -> int:
+        return self._size
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return tuple(self._data)
+
+    def add(self, transitions: Mapping[str, np.ndarray]) -> None:
+        """Append a batch (every field, same length); wraps around at capacity."""
+        if set(transitions) != set(self._data):
+            raise KeyError(f"transition fields {sorted(transitions)} != buffer fields {sorted(self._data)}")
+        count = len(next(iter(transitions.values())))
+        if count == 0:
+            return
+        if count > self.capacity:  # only the newest `capacity` survive anyway
+            transitions = {k: v[-self.capacity:] for k, v in transitions.items()}
+            count = self.capacity
+        slots = (self._next + np.arange(count)) % self.capacity
+        for name, values in transitions.items():
+            if len(values) != count:
+                raise ValueError(f"field '{name}' has {len(values)} rows, expected {count}")
+            self._data[name][slots] = values
+        self._next = int((self._next + count) % self.capacity)
+        self._size = min(self._size + count, self.capacity)
+        self.added += count
+
+    def sample(self, batch_size: int) -> Transitions:
+        """``batch_size`` transitions drawn uniformly, with replacement."""
+        if self._size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        index = self._rng.integers(0, self._size, size=batch_size)
+        return {name: values[index] for name, values in self._data.items()}
+
+    def contents(self) -> Transitions:
+        """Every stored transition, oldest first (for tests and inspection)."""
+        order = (self._next - self._size + np.arange(self._size)) % self.capacity
+        return {name: values[order] for name, values in self._data.items()}
+
+    def nbytes_per_transition(self) -> int:
+        return sum(v[0].nbytes for v in self._data.values())

@@ -1,0 +1,148 @@
+"""TD3 (Fujimoto et al., 2018) with an optional behaviour-cloning term, in normalised actions.
+
+The pieces are plain functions so that each can be tested alone:
+:func:`smoothed_target_actions` (target policy smoothing, noise clipped),
+:func:`td_target` (bootstraps through truncation, never through termination),
+:func:`soft_update`, :func:`bc_loss`. :class:`TD3` strings them together: a critic step
+on every update, an actor step and the soft target updates every ``policy_delay``.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from mtasp.config.algorithm import TD3Config
+from mtasp.learning.networks import CriticNet, PolicyNet
+
+
+@dataclass
+class TensorBatch:
+    """One minibatch as tensors. Actions are normalised to [-1, 1].
+
+    The optional ``bc_*`` fields feed the behaviour-cloning term: the states it is
+    evaluated on (``bc_vector``/``bc_maps``, which need not be the RL rows: demonstrations
+    may be kept out of the RL loss), the target actions, and a 1.0/0.0 row mask.
+    """
+
+    vector: torch.Tensor
+    maps: torch.Tensor | None
+    action: torch.Tensor
+    reward: torch.Tensor
+    next_vector: torch.Tensor
+    next_maps: torch.Tensor | None
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    bc_vector: torch.Tensor | None = None
+    bc_maps: torch.Tensor | None = None
+    bc_target: torch.Tensor | None = None
+    bc_mask: torch.Tensor | None = None
+
+
+def smoothed_target_actions(policy_target: PolicyNet, vector: torch.Tensor, maps: torch.Tensor | None,
+                            noise_std: float, noise_clip: float,
+                            generator: torch.Generator | None = None) -> torch.Tensor:
+    """a' = clip(pi'(s') + clip(N(0, noise_std), -noise_clip, noise_clip), -1, 1)."""
+    action = policy_target(vector, maps)
+    noise = torch.randn(action.shape, generator=generator, dtype=action.dtype) * noise_std
+    return torch.clamp(action + noise.clamp(-noise_clip, noise_clip), -1.0, 1.0)
+
+
+def td_target(reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.Tensor,
+              next_q: torch.Tensor, discount: float) -> torch.Tensor:
+    """y = r + discount * (1 - terminated) * Q'(s', a').
+
+    ``truncated`` is accepted and deliberately unused: a transition cut by a step limit
+    still has a future, so it bootstraps; only reaching a terminal state (the goal, or the
+    end of the teacher's game) stops the bootstrap. A transition can be both (the goal is
+    reached on the last allowed step); termination wins.
+    """
+    del truncated
+    return reward + discount * (1.0 - terminated.to(reward.dtype)) * next_q
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    """target <- tau * online + (1 - tau) * target for parameters; buffers are copied."""
+    for t, o in zip(target.parameters(), online.parameters(), strict=True):
+        t.lerp_(o, tau)
+    for t, o in zip(target.buffers(), online.buffers(), strict=True):
+        t.copy_(o)  # normaliser statistics are not learnt: the target uses the same ones
+
+
+def bc_loss(actions: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean over masked rows of ||pi(s) - a_target||^2 (0 when no row is masked in)."""
+    squared = ((actions - target) ** 2).sum(dim=1)
+    return (squared * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+class TD3:
+    """One agent's TD3 learner: online and target networks, their optimisers, the update rule."""
+
+    def __init__(self, policy: PolicyNet, critic: CriticNet, config: TD3Config,
+                 generator: torch.Generator) -> None:
+        self.config = config
+        self.policy, self.critic = policy, critic
+        self.policy_target = copy.deepcopy(policy).requires_grad_(False)
+        self.critic_target = copy.deepcopy(critic).requires_grad_(False)
+        self.policy_optimizer = torch.optim.Adam(policy.parameters(), lr=config.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
+        self.generator = generator
+        self.updates = 0          # critic updates so far
+        self.actor_updates = 0
+
+    def networks(self) -> dict[str, nn.Module]:
+        return {"policy": self.policy, "critic": self.critic,
+                "policy_target": self.policy_target, "critic_target": self.critic_target}
+
+    def update(self, batch: TensorBatch, bc_weight: float = 0.0) -> dict[str, float]:
+        """One critic step; every ``policy_delay``-th call also an actor step and soft updates."""
+        metrics = self._critic_step(batch)
+        self.updates += 1
+        if self.updates % self.config.policy_delay == 0:
+            metrics.update(self._actor_step(batch, bc_weight))
+            soft_update(self.policy_target, self.policy, self.config.tau)
+            soft_update(self.critic_target, self.critic, self.config.tau)
+            self.actor_updates += 1
+        return metrics
+
+    def _critic_step(self, batch: TensorBatch) -> dict[str, float]:
+        c = self.config
+        with torch.no_grad():
+            next_action = smoothed_target_actions(self.policy_target, batch.next_vector, batch.next_maps,
+                                                  c.target_noise, c.target_noise_clip, self.generator)
+            q1_next, q2_next = self.critic_target(batch.next_vector, batch.next_maps, next_action)
+            target = td_target(batch.reward, batch.terminated, batch.truncated,
+                               torch.minimum(q1_next, q2_next), c.discount)
+        q1, q2 = self.critic(batch.vector, batch.maps, batch.action)
+        loss = F.mse_loss(q1, target) + F.mse_loss(q2, target)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_optimizer.step()
+        return {"critic_loss": loss.item(), "q": q1.mean().item()}
+
+    def _actor_step(self, batch: TensorBatch, bc_weight: float) -> dict[str, float]:
+        actions = self.policy(batch.vector, batch.maps)
+        # The actor loss needs gradients through the critic, not for its weights.
+        self.critic.requires_grad_(False)
+        q1, _ = self.critic(batch.vector, batch.maps, actions)
+        self.critic.requires_grad_(True)
+        # The L2 penalty on post-tanh actions (mean over batch and dimensions, as in the HER
+        # baselines) keeps the actor off the +/-1 plateau, where tanh's gradient vanishes and
+        # a saturated actor never recovers.
+        penalty = (actions ** 2).mean()
+        loss = -q1.mean() + self.config.action_l2 * penalty
+        metrics = {"actor_q": float(q1.mean().detach()), "action_l2": float(penalty.detach())}
+        if bc_weight > 0.0 and batch.bc_target is not None:
+            bc = bc_loss(self.policy(batch.bc_vector, batch.bc_maps), batch.bc_target, batch.bc_mask)
+            loss = loss + bc_weight * bc
+            metrics["bc_loss"] = float(bc.detach())
+        self.policy_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.policy_optimizer.step()
+        metrics["actor_loss"] = float(loss.detach())
+        return metrics

@@ -1,0 +1,71 @@
+"""Run metrics: CSV tables in the run folder and the same scalars in TensorBoard.
+
+Two tables, both indexed by ``episode`` = the number of episodes trained so far:
+
+* ``metrics.csv``: one row per training episode (goals, rewards, coverage, policy lag,
+  losses, throughput);
+* ``eval.csv``: one row per evaluation round (success rate on random goals).
+
+Each table is rewritten atomically after every row (a reader never sees half a file; the
+header is the union of every row's keys, so a loss that first appears late still gets a
+column). TensorBoard gets ``TABLE/KEY`` scalars under ``tensorboard/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+from mtasp.services.model_registry.storage import atomic_write
+
+TABLES = ("metrics", "eval")
+
+
+class MetricsLog:
+    """Collects rows per table and mirrors them to CSV files and TensorBoard."""
+
+    def __init__(self, run_dir: str | Path, tensorboard: bool = True) -> None:
+        self.run_dir = Path(run_dir)
+        self.rows: dict[str, list[dict[str, float | int | str]]] = {table: [] for table in TABLES}
+        self._writer = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.run_dir / "tensorboard"))
+
+    def add(self, table: str, row: dict[str, float | int | str]) -> None:
+        if table not in self.rows:
+            raise KeyError(f"unknown metrics table '{table}'; tables: {', '.join(TABLES)}")
+        self.rows[table].append(dict(row))
+        self._write_csv(table)
+        if self._writer is not None:
+            step = int(row["episode"])
+            for key, value in row.items():
+                if key != "episode" and isinstance(value, int | float) and math.isfinite(value):
+                    self._writer.add_scalar(f"{table}/{key}", value, step)
+            self._writer.flush()
+
+    def _write_csv(self, table: str) -> None:
+        rows = self.rows[table]
+        columns = list(dict.fromkeys(key for row in rows for key in row))
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=columns, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+        atomic_write(self.run_dir / f"{table}.csv", text.getvalue().encode("utf-8"), durable=False)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+def read_table(run_dir: str | Path, table: str) -> list[dict[str, str]]:
+    """The rows of ``TABLE.csv`` in a run folder ([] if it does not exist yet)."""
+    path = Path(run_dir) / f"{table}.csv"
+    if not path.exists():
+        return []
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))

@@ -1,0 +1,169 @@
+"""The embedded stack: start the run's services as processes, wait for them, stop them in order.
+
+``mtasp train`` starts, for every service whose endpoint the config leaves empty, one
+process bound to 127.0.0.1 on a free port, with its output in ``RUN/logs/NAME.log``:
+
+========================  ==========================================================
+model registry            ``mtasp services model_registry --port P --archive_dir RUN/registry``
+orchestrator              ``mtasp services orchestrator --lifecycle_port P --actor_port P``
+environment               ``python -m environment --port P``
+actors                    ``python -m actors --port P --model-registry URL``
+trainer (datalog)         ``python -m trainer --port P --run-dir RUN --run-id ID --model-registry URL``
+========================  ==========================================================
+
+A service is ready when its gRPC port accepts a connection; one that exits or does not
+get ready within ``services.startup_timeout_s`` stops the start-up with a
+:class:`~mtasp.errors.UserError` quoting the end of its log. Services run in their own
+process groups, so a Ctrl-C reaches the launcher (which terminates its trials) and not
+them; :meth:`Stack.stop` then stops them, the trainer first (it drains its trials and
+writes its results), with SIGTERM, then SIGKILL after ``services.stop_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import grpc
+
+from mtasp.config.run import RunConfig
+from mtasp.errors import UserError
+from mtasp.services.model_registry.storage import atomic_write
+
+LOG_DIR = "logs"
+SERVICES_FILE = "services.json"
+READY_POLL_S = 0.25  # the longest a dead service goes unnoticed while we wait on its port
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A port free on ``host`` a moment ago (the OS picks it)."""
+    with socket.socket() as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class ServiceProcess:
+    name: str
+    url: str
+    process: subprocess.Popen
+    log_path: Path
+
+    def log_tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").rstrip().splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n".join(text[-lines:]) or "(empty log)"
+
+    def stop(self, timeout_s: float) -> int:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(10)
+        return self.process.returncode
+
+
+class Stack:
+    """The services of one run; endpoints of services started elsewhere are passed through."""
+
+    def __init__(self, config: RunConfig, run_dir: Path, run_id: str, host: str = "127.0.0.1") -> None:
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.run_id = run_id
+        self.host = host
+        self.processes: list[ServiceProcess] = []
+        self.urls = {name: getattr(config.services, name) for name in
+                     ("model_registry", "orchestrator", "environment", "actors", "datalog")}
+
+    def start(self) -> dict[str, str]:
+        """Start the missing services, all at once, and wait until each accepts connections.
+
+        Every port is chosen first, so each service is told its peers' endpoints up front;
+        the services that need the registry (actors, trainer) wait for it themselves.
+        """
+        ports = {name: free_port(self.host) for name, url in self.urls.items() if not url}
+        for name, port in ports.items():
+            self.urls[name] = f"grpc://{self.host}:{port}"
+        try:
+            for name, port in ports.items():
+                self._spawn(name, self._argv(name, port))
+            self._write_services_file()
+            for service in self.processes:
+                self._wait_ready(service, service.url.removeprefix("grpc://"))
+        except BaseException:
+            self.stop()
+            raise
+        return dict(self.urls)
+
+    def _write_services_file(self) -> None:
+        """``RUN/services.json``: every endpoint, and the pid and log of the services started here."""
+        started = {s.name: {"pid": s.process.pid, "log": str(s.log_path)} for s in self.processes}
+        services = {name: {"url": url, **started.get(name, {"pid": None, "log": None})}
+                    for name, url in self.urls.items()}
+        atomic_write(self.run_dir / SERVICES_FILE, (json.dumps(services, indent=2) + "\n").encode())
+
+    def _argv(self, name: str, port: int) -> list[str]:
+        services, registry = self.config.services, self.urls["model_registry"]
+        mtasp = [sys.executable, "-m", "mtasp", "services"]
+        python = [sys.executable, "-m"]
+        return {
+            "model_registry": mtasp + ["model_registry", "--port", str(port),
+                                       "--archive_dir", str(self.run_dir / "registry")],
+            "orchestrator": mtasp + ["orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
+                                     "--log_level", "warning"],
+            "environment": python + ["environment", "--port", str(port),
+                                     "--workers", str(services.environment_workers)],
+            "actors": python + ["actors", "--port", str(port), "--model-registry", registry,
+                                "--workers", str(services.actor_workers)],
+            "datalog": python + ["trainer", "--port", str(port), "--run-dir", str(self.run_dir),
+                                 "--run-id", self.run_id, "--model-registry", registry],
+        }[name]
+
+    def _spawn(self, name: str, argv: list[str]) -> None:
+        log_path = self.run_dir / LOG_DIR / f"{name}.log"
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "MTASP_BIND_HOST": self.host}
+        with log_path.open("ab") as log:
+            process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                       stdin=subprocess.DEVNULL, start_new_session=True)
+        self.processes.append(ServiceProcess(name, self.urls[name], process, log_path))
+
+    def _wait_ready(self, service: ServiceProcess, address: str) -> None:
+        timeout = self.config.services.startup_timeout_s
+        deadline = time.monotonic() + timeout
+        with grpc.insecure_channel(address) as channel:
+            ready = grpc.channel_ready_future(channel)
+            while True:
+                try:
+                    ready.result(timeout=READY_POLL_S)
+                    return
+                except grpc.FutureTimeoutError:
+                    pass
+                if service.process.poll() is not None:
+                    raise UserError(f"the {service.name} service exited with status "
+                                    f"{service.process.returncode} while starting; its log "
+                                    f"({service.log_path}) ends with:\n{service.log_tail()}")
+                if time.monotonic() > deadline:
+                    raise UserError(f"the {service.name} service did not accept connections on {address} "
+                                    f"within {timeout:.0f} s; its log ({service.log_path}) ends with:\n"
+                                    f"{service.log_tail()}")
+
+    def stop(self) -> dict[str, int]:
+        """Stop the services started here, the trainer first; their exit statuses."""
+        codes = {}
+        order = sorted(self.processes, key=lambda s: s.name != "datalog")
+        for service in order:
+            codes[service.name] = service.stop(self.config.services.stop_timeout_s)
+        self.processes.clear()
+        return codes

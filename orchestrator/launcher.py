@@ -1,0 +1,297 @@
+"""The launcher: Algorithm 1's episodes as Cogment trials, in step with the trainer.
+
+For each episode ``e``: start its ``N * m`` training trials (after the evaluation round
+that is due, if any), keeping ``P`` trials in flight; wait for them all to end; then wait
+for the trainer's :class:`~mtasp.model_sync.Announcement` of episode ``e + 1`` (the student
+version it publishes after updating every agent). Trials of episode ``e + 1`` ask their
+actors for at least the weights that announcement names. A final evaluation round runs
+after the last episode.
+
+Failure is loud and bounded: a trial that does not end within ``trial_timeout_s``, a
+publication that does not come within ``publish_timeout_s``, a trial the orchestrator
+refuses, or an error the trainer announces (a failed trial) stops the run with a
+:class:`~mtasp.errors.UserError` naming it. Ctrl-C terminates the trials in flight.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections import Counter
+from collections.abc import Awaitable
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import cogment
+import grpc
+from tqdm import tqdm
+
+from mtasp.config.run import RunConfig
+from mtasp.errors import UserError
+from mtasp.model_sync import ANNOUNCING_AGENT, Announcement, model_id
+from mtasp.schedule import TrialPlan, evaluation_due, evaluation_trials, training_trials
+from mtasp.tasks.registry import task_spec
+from orchestrator.trials import Endpoints, trial_parameters
+
+log = logging.getLogger("mtasp.launcher")
+T = TypeVar("T")
+
+
+@dataclass
+class LaunchStats:
+    """What the launcher did; written next to the trainer's stats for comparison."""
+
+    trials_started: int = 0
+    trials_ended: int = 0
+    samples: int = 0                       # sum over ended trials of their ticks (= datalog samples)
+    by_mode: Counter = field(default_factory=Counter)
+    episodes: int = 0
+    wall_s: float = 0.0
+    interrupted: bool = False
+    error: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"trials_started": self.trials_started, "trials_ended": self.trials_ended,
+                "samples": self.samples, "by_mode": dict(self.by_mode), "episodes": self.episodes,
+                "wall_s": self.wall_s, "interrupted": self.interrupted, "error": self.error}
+
+
+class AnnouncementFollower:
+    """Follows the student model's versions: the trainer's announcements, in order."""
+
+    def __init__(self, registry: Any, run_id: str) -> None:
+        self.registry = registry
+        self.model = model_id(run_id, ANNOUNCING_AGENT)
+        self.latest: Announcement | None = None
+        self.error = asyncio.get_running_loop().create_future()
+        self._changed = asyncio.Condition()
+        self._task: asyncio.Task | None = None
+
+    async def start(self, timeout_s: float) -> Announcement:
+        """Begin following; return the first announcement (the initial weights).
+
+        The trainer publishes its initial weights before it serves, so once its endpoint
+        answers the model exists; if not, this run and that trainer do not belong together.
+        """
+        if await self.registry.get_model_info(self.model) is None:
+            raise UserError(f"the model registry has no {self.model}: is the trainer at the datalog "
+                            f"endpoint running with this run id?")
+        self._task = asyncio.create_task(self._follow())
+        return await self.wait_for(0, timeout_s)
+
+    async def _follow(self) -> None:
+        try:
+            async for info in self.registry.iteration_updates(self.model):
+                announcement = Announcement.from_properties(info.properties)
+                async with self._changed:
+                    self.latest = announcement
+                    self._changed.notify_all()
+                if announcement.error:
+                    self._set_error(f"the trainer reported: {announcement.error}")
+        except (grpc.aio.AioRpcError, cogment.CogmentError) as error:
+            self._set_error(f"lost the model registry while following {self.model}: {error}")
+        else:
+            self._set_error(f"the model registry stopped announcing {self.model}")
+
+    def _set_error(self, message: str) -> None:
+        if not self.error.done():
+            self.error.set_result(message)
+
+    async def wait_for(self, episode: int, timeout_s: float) -> Announcement:
+        """The first announcement of at least ``episode`` episodes (bounded; errors raise)."""
+        async def arrived() -> Announcement:
+            async with self._changed:
+                await self._changed.wait_for(lambda: self.latest is not None
+                                             and self.latest.episode >= episode)
+                return self.latest
+
+        try:
+            return await race(arrived(), self.error, timeout_s)
+        except TimeoutError:
+            raise UserError(f"the trainer did not publish the weights of episode {episode} within "
+                            f"{timeout_s:.0f} s (see the trainer's log)") from None
+
+    async def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)
+
+
+async def race(work: Awaitable[T], error: asyncio.Future, timeout_s: float | None = None) -> T:
+    """``work``'s result, unless ``error`` resolves first (-> UserError) or time runs out."""
+    task = asyncio.ensure_future(work)
+    done, _ = await asyncio.wait({task, error}, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
+    if task in done:
+        return task.result()
+    task.cancel()
+    await asyncio.gather(task, return_exceptions=True)
+    if error in done:
+        raise UserError(error.result())
+    raise TimeoutError
+
+
+class TrialWatcher:
+    """One ``WatchTrials`` stream; resolves a future per trial when it ends."""
+
+    def __init__(self, controller: Any) -> None:
+        self.controller = controller
+        self._ended: dict[str, asyncio.Future] = {}
+        self._task: asyncio.Task | None = None
+
+    def start(self) -> None:
+        self._task = asyncio.create_task(self._watch())
+
+    def expect(self, trial_id: str) -> asyncio.Future:
+        future = asyncio.get_running_loop().create_future()
+        self._ended[trial_id] = future
+        return future
+
+    async def _watch(self) -> None:
+        async for info in self.controller.watch_trials(trial_state_filters=[cogment.TrialState.ENDED],
+                                                       full_info=True):
+            future = self._ended.pop(info.trial_id, None)
+            if future is not None and not future.done():
+                future.set_result(info)
+        for future in self._ended.values():  # the stream ended: the orchestrator went away
+            if not future.done():
+                future.set_exception(UserError("lost the orchestrator while trials were running"))
+
+    async def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)
+
+
+class Launcher:
+    """Runs one training run's trials against running services."""
+
+    def __init__(self, config: RunConfig, run_id: str, endpoints: Endpoints, progress: bool = True) -> None:
+        self.config = config
+        self.run_id = run_id
+        self.endpoints = endpoints
+        self.spec = task_spec(config.task)
+        self.stats = LaunchStats()
+        self.progress = progress
+        self._in_flight: set[str] = set()
+
+    async def run(self) -> LaunchStats:
+        started = time.perf_counter()
+        await check_endpoints(self.endpoints, self.config.launcher.connect_timeout_s)
+        context = cogment.Context(user_id="mtasp-launcher", cog_settings=_cog_settings())
+        controller = context.get_controller(cogment.Endpoint(self.endpoints.orchestrator))
+        registry = await context.get_model_registry_v2(cogment.Endpoint(self.endpoints.model_registry))
+        self.controller = controller
+        watcher = TrialWatcher(controller)
+        follower = AnnouncementFollower(registry, self.run_id)
+        bar = tqdm(total=self.config.curriculum.episodes, unit="episode", disable=not self.progress,
+                   desc=f"{self.config.task} N={self.config.curriculum.n_teachers}", dynamic_ncols=True)
+        try:
+            watcher.start()
+            announcement = await follower.start(self.config.launcher.publish_timeout_s)
+            await self._episodes(watcher, follower, announcement, bar)
+        except asyncio.CancelledError:
+            self.stats.interrupted = True
+            raise
+        except UserError as error:
+            self.stats.error = str(error)
+            raise
+        finally:
+            bar.close()
+            await self._terminate_in_flight()
+            await watcher.close()
+            await follower.close()
+            self.stats.wall_s = time.perf_counter() - started
+        return self.stats
+
+    async def _episodes(self, watcher: TrialWatcher, follower: AnnouncementFollower,
+                        announcement: Announcement, bar: tqdm) -> None:
+        config, c = self.config, self.config.curriculum
+        for episode in range(c.episodes):
+            plans = evaluation_trials(config, self.run_id, episode) if evaluation_due(config, episode) else []
+            plans += training_trials(config, self.run_id, episode)
+            await race(self._run_trials(plans, watcher, announcement), follower.error)
+            announcement = await follower.wait_for(episode + 1, config.launcher.publish_timeout_s)
+            self.stats.episodes = episode + 1
+            bar.set_postfix(_postfix(announcement.summary), refresh=False)
+            bar.update(1)
+        final = evaluation_trials(config, self.run_id, c.episodes)
+        await race(self._run_trials(final, watcher, announcement), follower.error)
+
+    async def _run_trials(self, plans: list[TrialPlan], watcher: TrialWatcher,
+                          announcement: Announcement) -> None:
+        """Run ``plans`` with at most P in flight, in order; the first failure cancels the rest."""
+        slots = asyncio.Semaphore(self.config.launcher.trials_in_flight)
+
+        async def one(plan: TrialPlan) -> None:
+            async with slots:
+                await self._run_trial(plan, watcher, announcement)
+
+        try:
+            async with asyncio.TaskGroup() as group:
+                for plan in plans:
+                    group.create_task(one(plan))
+        except BaseExceptionGroup as group:
+            raise _first_user_error(group) from None
+
+    async def _run_trial(self, plan: TrialPlan, watcher: TrialWatcher, announcement: Announcement) -> None:
+        params = trial_parameters(plan, self.config, self.spec, self.run_id, self.endpoints, announcement)
+        ended = watcher.expect(plan.trial_id)
+        try:
+            trial_id = await self.controller.start_trial(trial_id_requested=plan.trial_id,
+                                                         trial_params=params)
+        except grpc.aio.AioRpcError as error:
+            raise UserError(f"the orchestrator refused trial {plan.trial_id}: {error.details()}") from None
+        if trial_id != plan.trial_id:
+            raise UserError(f"the orchestrator did not start trial {plan.trial_id} (is the id already used?)")
+        self._in_flight.add(trial_id)
+        self.stats.trials_started += 1
+        self.stats.by_mode[plan.mode] += 1
+        try:
+            info = await asyncio.wait_for(ended, self.config.launcher.trial_timeout_s)
+        except TimeoutError:
+            limit = self.config.launcher.trial_timeout_s
+            raise UserError(f"trial {trial_id} did not end within {limit:.0f} s "
+                            "(see the environment and actor logs)") from None
+        self._in_flight.discard(trial_id)
+        self.stats.trials_ended += 1
+        self.stats.samples += int(info.tick_id) + 1
+
+    async def _terminate_in_flight(self) -> None:
+        """Hard-terminate the trials still running (after an error or Ctrl-C), bounded."""
+        if not self._in_flight:
+            return
+        ids, self._in_flight = sorted(self._in_flight), set()
+        log.warning("terminating %d trials in flight", len(ids))
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(self.controller.terminate_trial(ids, hard=True), 10.0)
+
+
+def _first_user_error(group: BaseExceptionGroup) -> BaseException:
+    """The first :class:`UserError` in ``group`` (the cause the user should read), else the group."""
+    matched, _ = group.split(UserError)
+    while matched is not None and isinstance(matched, BaseExceptionGroup):
+        matched = matched.exceptions[0]
+    return matched if matched is not None else group
+
+
+def _postfix(summary: dict[str, float]) -> dict[str, str]:
+    names = {"success_rate": "success", "coverage": "coverage", "student_success": "reached"}
+    return {short: f"{summary[key]:.2f}" for key, short in names.items() if key in summary}
+
+
+def _cog_settings():
+    from mtasp.spec import cog_settings
+
+    return cog_settings
+
+
+async def check_endpoints(endpoints: Endpoints, timeout_s: float = 10.0) -> None:
+    """Fail fast, naming the service, when one of the run's services does not answer."""
+    from mtasp.cogment_sdk import check_reachable
+
+    names = {"orchestrator": endpoints.orchestrator, "model registry": endpoints.model_registry,
+             "environment service": endpoints.environment, "actor service": endpoints.actors,
+             "trainer (datalog)": endpoints.datalog}
+    await asyncio.gather(*(check_reachable(url, name, timeout_s) for name, url in names.items()))

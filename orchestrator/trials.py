@@ -1,0 +1,80 @@
+"""Trial parameters: a :class:`~mtasp.schedule.TrialPlan` -> ``cogment.TrialParameters``.
+
+Every trial names its services by explicit ``grpc://`` endpoints (no Directory): the
+environment, each actor and the datalog (the trainer).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import cogment
+
+from mtasp import codec
+from mtasp.config.base import to_dict
+from mtasp.config.run import RunConfig
+from mtasp.learning.learner import teacher_name
+from mtasp.learning.rewards import RewardTable
+from mtasp.model_sync import Announcement, model_id
+from mtasp.schedule import TrialPlan
+from mtasp.spec import cog_settings, pb
+from mtasp.tasks.base import TaskSpec
+from mtasp.turn import TurnConfig
+
+ENVIRONMENT_NAME = "env"
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """Where the trial's services are (``grpc://host:port`` each)."""
+
+    orchestrator: str
+    model_registry: str
+    environment: str
+    actors: str
+    datalog: str
+
+
+def trial_parameters(plan: TrialPlan, config: RunConfig, spec: TaskSpec, run_id: str, endpoints: Endpoints,
+                     announcement: Announcement) -> cogment.TrialParameters:
+    """The full parameters of one trial; actors wait for the weights ``announcement`` names."""
+    c = config.curriculum
+    train = plan.mode == "train"
+    learners = ("student", "intern") if train and c.train_intern else ("student",)
+    turn = TurnConfig(mode=plan.mode, seed=plan.seed, teacher_steps=c.teacher_steps,
+                      student_steps=c.student_steps, learners=learners,
+                      rewards=RewardTable.from_config(c, spec), teacher_index=max(plan.teacher_index, 0))
+    actors = []
+    if train:
+        actors.append(_actor(plan, config, run_id, endpoints, announcement, "teacher",
+                             teacher_name(plan.teacher_index)))
+    actors += [_actor(plan, config, run_id, endpoints, announcement, role, role if train else plan.agent)
+               for role in learners]
+    trial = pb.TrialConfig(run_id=run_id, episode=plan.episode, mode=codec.MODE_TO_PB[plan.mode],
+                           trial_index=plan.index, episode_trials=plan.episode_trials, agent=plan.agent)
+    return cogment.TrialParameters(
+        cog_settings,
+        properties={"run_id": run_id, "mode": plan.mode, "episode": str(plan.episode)},
+        environment_name=ENVIRONMENT_NAME, environment_endpoint=endpoints.environment,
+        environment_implementation="turn",
+        environment_config=codec.encode_env_config(config.task, turn, trial),
+        datalog_endpoint=endpoints.datalog,
+        max_steps=c.teacher_steps + 2 * c.student_steps + 2,
+        max_inactivity=config.launcher.max_inactivity_s,
+        actors=actors,
+    )
+
+
+def _actor(plan: TrialPlan, config: RunConfig, run_id: str, endpoints: Endpoints, announcement: Announcement,
+           role: str, agent: str) -> cogment.ActorParameters:
+    """The actor in ``role``'s seat, playing ``agent``'s model (the intern may sit in the student's seat)."""
+    actor_config = pb.ActorConfig(
+        run_id=run_id, task=config.task, task_options_json="{}", model_id=model_id(run_id, agent),
+        teacher_index=plan.teacher_index, deterministic=plan.mode == "eval",
+        exploration_sigma=config.td3.exploration_sigma, seed=plan.actor_seed(config.seed, role),
+        min_policy_version=announcement.versions.get(agent, 0),
+        network_json=json.dumps(to_dict(config.network)), role=agent.split("/")[0],
+    )
+    return cogment.ActorParameters(cog_settings, class_name=role, name=role, endpoint=endpoints.actors,
+                                   implementation=role, config=actor_config)

@@ -1,0 +1,106 @@
+"""Networks from specs, the inference Policy, and weights as safetensors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mtasp.config import NetworkConfig
+from mtasp.learning.maps import block_or, network_maps, pooled_goal_disks
+from mtasp.learning.networks import RunningNormalizer, input_sizes, make_networks, map_block
+from mtasp.learning.policy import Policy
+from mtasp.tasks.base import TaskObservation
+from tests.learning.test_replay import DRIVING
+from tests.learning.toy import ToyTask, toy_spec
+
+SMALL = NetworkConfig(hidden_sizes=(32,), map_channels=(4, 8), map_features=16)
+
+
+@pytest.mark.parametrize(("spec", "role", "sizes"), [
+    (toy_spec(), "teacher", (4, 0)), (toy_spec(), "student", (6, 0)), (toy_spec(), "intern", (6, 0)),
+    (DRIVING, "teacher", (6, 2)), (DRIVING, "student", (8, 3)),
+])
+def test_inputs_by_role(spec, role: str, sizes: tuple[int, int]) -> None:
+    """Teachers see no goal (neither in the vector nor as a map channel)."""
+    assert input_sizes(spec, role) == sizes
+    policy, critic = make_networks(spec, role, SMALL)
+    vector = torch.zeros(5, sizes[0])
+    maps = torch.zeros(5, sizes[1], 15, 15) if sizes[1] else None  # pooled 5x5 by default
+    assert policy(vector, maps).shape == (5, 2)
+    q1, q2 = critic(vector, maps, torch.zeros(5, 2))
+    assert q1.shape == q2.shape == (5,)
+
+
+@pytest.mark.parametrize("encoder", ["pooled", "cnn"])
+def test_map_encoder_sees_the_map(encoder: str) -> None:
+    """Moving one occupied cell changes the output: pooling keeps the information."""
+    torch.manual_seed(0)
+    config = NetworkConfig(map_encoder=encoder, map_channels=(8, 8))
+    policy, _ = make_networks(DRIVING, "teacher", config)
+    full = np.zeros((2, 2, 75, 75), np.uint8)
+    full[0, 1, 10, 10] = 1
+    full[1, 1, 60, 60] = 1
+    maps = torch.from_numpy(network_maps(DRIVING, map_block(config), full, None)).float()
+    assert maps.shape == ((2, 2, 15, 15) if encoder == "pooled" else (2, 2, 75, 75))
+    assert maps.sum() == 2  # each cell survives pooling
+    out = policy(torch.zeros(2, 6), maps)
+    assert not torch.allclose(out[0], out[1])
+    with pytest.raises(ValueError, match="unknown role"):
+        make_networks(DRIVING, "coach", SMALL)
+
+
+@pytest.mark.parametrize("block", [1, 4, 5, 7])
+def test_pooled_goal_disks_equal_pooling_the_drawn_disk(block: int) -> None:
+    goals = np.random.default_rng(0).uniform(-12, 12, (300, 2))
+    expected = block_or(DRIVING.map_grid.disk(goals), block)
+    np.testing.assert_array_equal(pooled_goal_disks(DRIVING.map_grid, goals, block), expected)
+    full = (np.random.default_rng(1).random((3, 2, 75, 75)) < 0.01).astype(np.uint8)
+    pooled = block_or(full, block)
+    for r, c in zip(*np.nonzero(full[0, 0]), strict=True):  # every occupied cell lands in its block
+        assert pooled[0, 0, r // block, c // block] == 1
+
+
+def test_running_normalizer_standardises_and_travels_with_the_weights() -> None:
+    norm = RunningNormalizer(3, clip=5.0)
+    rng = np.random.default_rng(0)
+    for _ in range(4):  # in chunks: the parallel update must match the full-batch statistics
+        norm.update(torch.from_numpy(rng.normal([1, -2, 10], [0.1, 3, 0.5], (500, 3))))
+    x = torch.from_numpy(rng.normal([1, -2, 10], [0.1, 3, 0.5], (2000, 3))).float()
+    z = norm(x)
+    assert torch.allclose(z.mean(0), torch.zeros(3), atol=0.1)
+    assert torch.allclose(z.std(0), torch.ones(3), atol=0.1)
+    assert {"mean", "var", "count"} <= set(norm.state_dict())
+
+
+def test_policy_actions_are_clipped_to_the_task_bounds() -> None:
+    policy = Policy(DRIVING, "student", SMALL)
+    obs = TaskObservation(np.zeros(6, np.float32), np.zeros(2, np.float32), np.array([3.0, 4.0], np.float32),
+                          np.zeros((3, 75, 75), np.uint8))
+    rng = np.random.default_rng(0)
+    actions = np.stack([policy.act(obs, explore_sigma=5.0, rng=rng) for _ in range(200)])
+    assert actions.shape == (200, 2)
+    assert actions[:, 0].min() >= 0.0 and actions[:, 0].max() <= 1.0
+    assert actions[:, 1].min() >= -0.6 and actions[:, 1].max() <= 0.6
+    assert {0.0, 1.0} <= set(np.round(actions[:, 0], 6))  # noise this large does hit both bounds
+    deterministic = [policy.act(obs, 0.0, rng) for _ in range(2)]
+    np.testing.assert_array_equal(*deterministic)
+
+
+def test_policy_bytes_round_trip_with_version() -> None:
+    task = ToyTask()
+    task.reset(0)
+    obs = task.observe()
+    torch.manual_seed(1)
+    source = Policy(task.spec, "student", SMALL)
+    source.version = 7
+    torch.manual_seed(2)
+    target = Policy(task.spec, "intern", SMALL)  # students' weights fit interns
+    assert not np.array_equal(source.act(obs, 0.0, None), target.act(obs, 0.0, None))
+    data = source.to_bytes()
+    assert data[8:9] == b"{"  # a safetensors header, not a pickle
+    target.load_bytes(data)
+    assert target.version == 7
+    np.testing.assert_array_equal(source.act(obs, 0.0, None), target.act(obs, 0.0, None))
+    with pytest.raises(ValueError, match="not a teacher policy"):
+        Policy(task.spec, "teacher", SMALL).load_bytes(data)

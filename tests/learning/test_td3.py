@@ -1,0 +1,130 @@
+"""TD3's pieces: target smoothing and its clip, the TD target, soft updates, delayed actor
+updates, the BC term, and the action penalty."""
+
+from __future__ import annotations
+
+import torch
+
+from mtasp.config import NetworkConfig, TD3Config
+from mtasp.learning.networks import make_networks
+from mtasp.learning.td3 import TD3, TensorBatch, bc_loss, smoothed_target_actions, soft_update, td_target
+from tests.learning.toy import toy_spec
+
+NET = NetworkConfig(hidden_sizes=(16,), normalize_inputs=False)
+
+
+def _batch(size: int = 32, seed: int = 0) -> TensorBatch:
+    g = torch.Generator().manual_seed(seed)
+    vector = torch.randn(size, 6, generator=g)
+    return TensorBatch(vector=vector, maps=None, action=torch.rand(size, 2, generator=g) * 2 - 1,
+                       reward=torch.rand(size, generator=g), next_vector=vector + 0.1, next_maps=None,
+                       terminated=torch.zeros(size), truncated=torch.zeros(size))
+
+
+def _td3(**overrides: float) -> TD3:
+    torch.manual_seed(0)
+    policy, critic = make_networks(toy_spec(), "student", NET)
+    return TD3(policy, critic, TD3Config(**overrides), torch.Generator().manual_seed(1))
+
+
+def test_target_smoothing_noise_is_clipped_and_actions_stay_in_bounds() -> None:
+    policy, _ = make_networks(toy_spec(), "student", NET)
+    vector = torch.randn(4096, 6)
+    clean = policy(vector)
+    noisy = smoothed_target_actions(policy, vector, None, noise_std=10.0, noise_clip=0.3,
+                                    generator=torch.Generator().manual_seed(0))
+    deviation = (noisy - clean).abs()
+    assert deviation.max() <= 0.3 + 1e-6
+    # with std 10, almost every draw is clipped: the clip is the binding constraint
+    inside = (clean.abs() < 0.6)
+    assert torch.isclose(deviation[inside], torch.tensor(0.3)).float().mean() > 0.9
+    assert noisy.abs().max() <= 1.0
+    assert torch.equal(smoothed_target_actions(policy, vector, None, 0.0, 0.3), clean)
+
+
+def test_td_target_bootstraps_on_truncation_but_not_on_termination() -> None:
+    reward, next_q = torch.tensor([1.0, 1.0, 1.0, 1.0]), torch.tensor([10.0, 10.0, 10.0, 10.0])
+    terminated = torch.tensor([0.0, 1.0, 0.0, 1.0])
+    truncated = torch.tensor([0.0, 0.0, 1.0, 1.0])
+    target = td_target(reward, terminated, truncated, next_q, discount=0.9)
+    assert target.tolist() == [10.0, 1.0, 10.0, 1.0]
+
+
+def test_soft_update_moves_parameters_by_tau_and_copies_buffers() -> None:
+    online, target = torch.nn.BatchNorm1d(3), torch.nn.BatchNorm1d(3)
+    with torch.no_grad():
+        online.weight.fill_(1.0)
+        target.weight.fill_(0.0)
+        online.running_mean.fill_(5.0)
+    soft_update(target, online, tau=0.25)
+    assert torch.allclose(target.weight, torch.full((3,), 0.25))
+    assert torch.equal(target.running_mean, online.running_mean)
+
+
+def test_actor_and_targets_update_only_every_policy_delay_steps() -> None:
+    td3 = _td3(policy_delay=3)
+    snapshots = []
+    for _ in range(6):
+        metrics = td3.update(_batch())
+        snapshots.append((td3.policy.torso[0].weight.clone(), td3.critic_target.q1[0].weight.clone(),
+                          "actor_loss" in metrics))
+    changed = [not torch.equal(a, b) for (a, _, _), (b, _, _) in zip(snapshots, snapshots[1:], strict=False)]
+    target_changed = [not torch.equal(a, b)
+                      for (_, a, _), (_, b, _) in zip(snapshots, snapshots[1:], strict=False)]
+    assert [s[2] for s in snapshots] == [False, False, True, False, False, True]
+    assert changed == [False, True, False, False, True]       # steps 2->3 and 5->6
+    assert target_changed == [False, True, False, False, True]
+    assert (td3.updates, td3.actor_updates) == (6, 2)
+
+
+def test_critic_learns_the_td_target_of_terminal_transitions() -> None:
+    td3 = _td3(critic_lr=1e-2)
+    batch = _batch()
+    batch.terminated = torch.ones(32)  # target == reward exactly
+    for _ in range(300):
+        td3._critic_step(batch)
+    q1, q2 = td3.critic(batch.vector, None, batch.action)
+    assert torch.allclose(q1, batch.reward, atol=0.05) and torch.allclose(q2, batch.reward, atol=0.05)
+
+
+def test_bc_loss_is_zero_when_the_student_copies_the_teacher() -> None:
+    td3 = _td3(policy_delay=1)
+    batch = _batch()
+    copied = td3.policy(batch.vector).detach()
+    assert float(bc_loss(td3.policy(batch.vector).detach(), copied, torch.ones(32))) == 0.0
+    assert float(bc_loss(copied, -copied, torch.ones(32))) > 0.0
+    # masked-out rows do not count
+    assert float(bc_loss(copied, -copied, torch.zeros(32))) == 0.0
+    batch.bc_vector, batch.bc_target, batch.bc_mask = batch.vector, copied, torch.ones(32)
+    assert td3.update(batch, bc_weight=1.0)["bc_loss"] == 0.0
+
+
+def test_bc_term_pulls_the_actor_to_the_teacher_actions() -> None:
+    td3 = _td3(policy_delay=1, actor_lr=1e-2, action_l2=0.0)
+    batch = _batch()
+    target = torch.full((32, 2), 0.5)
+    batch.bc_vector, batch.bc_target, batch.bc_mask = batch.vector, target, torch.ones(32)
+    for _ in range(200):
+        td3.update(batch, bc_weight=100.0)
+    assert float(bc_loss(td3.policy(batch.vector).detach(), target, torch.ones(32))) < 0.01
+
+
+class _MoreIsBetter(torch.nn.Module):
+    """Q(s, a) = sum(a): its gradient always says "larger actions"."""
+
+    def forward(self, vector, maps, action):
+        return action.sum(1), action.sum(1)
+
+
+def test_action_penalty_keeps_the_actor_off_saturation() -> None:
+    final = {}
+    for weight in (0.0, 4.0):
+        td3 = _td3(policy_delay=1, actor_lr=1e-2, action_l2=weight)
+        td3.critic = _MoreIsBetter()
+        batch = _batch()
+        for _ in range(300):
+            td3._actor_step(batch, 0.0)
+        final[weight] = td3.policy(batch.vector).detach()
+    assert float(final[0.0].min()) > 0.99  # saturated at the bound
+    # -sum(a) + w * mean over the d = 2 dimensions of a^2 is smallest at a = d / (2w) = 0.25
+    assert torch.allclose(final[4.0], torch.full_like(final[4.0], 0.25), atol=0.03)

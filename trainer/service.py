@@ -1,0 +1,68 @@
+"""The datalog implementation: one session per trial, samples -> TrialRecord -> TrainerCore."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+
+import cogment
+from cogment.datalog import DatalogSession
+
+from mtasp.codec import CodecError
+from mtasp.samples import RecordError, TrialRecorder
+from mtasp.spec import pb
+from mtasp.training import TrainerCore
+
+log = logging.getLogger("mtasp.trainer")
+
+
+class TrainerService:
+    """Feeds every trial's samples to the core; knows how many trials are still streaming."""
+
+    def __init__(self, core: TrainerCore) -> None:
+        self.core = core
+        self.active = 0
+        self._idle = asyncio.Event()
+        self._idle.set()
+
+    def register(self, context: cogment.Context) -> None:
+        context.register_datalog(impl=self.datalog)
+
+    async def datalog(self, session: DatalogSession) -> None:
+        session.start()
+        self.active += 1
+        self._idle.clear()
+        try:
+            await self._consume(session)
+        finally:
+            self.active -= 1
+            if self.active == 0:
+                self._idle.set()
+
+    async def _consume(self, session: DatalogSession) -> None:
+        params = session.trial_parameters
+        env_config: pb.EnvConfig = params.environment_config or pb.EnvConfig()
+        config = env_config.trial
+        roles = [actor.actor_class for actor in params.actors]
+        recorder = TrialRecorder(session.trial_id, self.core.task.spec, config)
+        try:
+            async for sample in session.all_samples():
+                received = sample.get_observation(0)
+                actions = {}
+                for index, role in enumerate(roles):
+                    action = sample.get_action(index)
+                    if action is not None and action.status == cogment.ActorStatus.ACTIVE:
+                        actions[role] = action.action
+                recorder.add(received.observation if received is not None else None, actions)
+            record = recorder.finish()
+        except (RecordError, CodecError) as error:
+            await self.core.fail(f"trial {session.trial_id}: {error}")
+            return
+        await self.core.record(record)
+
+    async def drain(self, timeout_s: float) -> None:
+        """Wait (bounded) for the trials still streaming samples to finish."""
+        try:
+            await asyncio.wait_for(self._idle.wait(), timeout_s)
+        except TimeoutError:
+            log.warning("stopping with %d trials still streaming samples", self.active)
