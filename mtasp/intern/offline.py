@@ -1,0 +1,100 @@
+"""The offline intern: a fresh student trained, with no teachers, on an earlier run's goals.
+
+``mtasp train --from-goals RUN_DIR [--run-dir NEW]`` writes a run whose config has
+``replay.goals`` = ``RUN_DIR/goals.jsonl`` and ``curriculum.mode`` = ``none``. Its training
+trials are replay trials (:mod:`mtasp.turn`): each restores a recorded s0 bit for bit and
+sets the recorded goal, and the new student attempts it. Episode ``e`` of the new run
+replays the valid goals of the ``e``-th recorded episode that has any, in recorded order
+(trial order within the episode); invalid goals are skipped, as the student skipped them.
+Evaluation runs as usual, on the same random goals as the source run (same seed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from itertools import groupby
+from pathlib import Path
+
+from mtasp.config.base import ConfigError, apply_overrides, from_dict, read_file, to_dict
+from mtasp.config.run import RunConfig, load_run_config
+from mtasp.errors import UserError
+from mtasp.goal_dataset import FILE_NAME, GoalRecord, read_goal_dataset
+from mtasp.schedule import TrialPlan, derive_seed
+
+_REPLAY_STREAM = 3  # seeds of replay trials (only their actors' noise uses them)
+
+
+def replay_episodes(records: list[GoalRecord]) -> list[list[GoalRecord]]:
+    """The valid goals per recorded episode, in recorded order; episodes without one are left out."""
+    valid = sorted((r for r in records if r.valid), key=lambda r: (r.episode, r.trial))
+    return [list(group) for _, group in groupby(valid, key=lambda r: r.episode)]
+
+
+def load_replay(config: RunConfig) -> list[list[GoalRecord]]:
+    """The replay episodes of ``config.replay.goals``; a :class:`UserError` names a bad file."""
+    path = Path(config.replay.goals)
+    records = read_goal_dataset(path)
+    other = next((r for r in records if r.start_state.task != config.task), None)
+    if other is not None:
+        raise UserError(f"{path}: goals of task '{other.start_state.task}' (trial {other.trial}), "
+                        f"but this run trains '{config.task}'")
+    episodes = replay_episodes(records)
+    if not episodes:
+        raise UserError(f"{path}: no valid goal to replay ({len(records)} records)")
+    return episodes
+
+
+def replay_trials(config: RunConfig, run_id: str, episode: int,
+                  episodes: list[list[GoalRecord]]) -> list[TrialPlan]:
+    """Episode ``episode``'s replay trials: one per recorded valid goal, in recorded order."""
+    goals = episodes[episode]
+    return [TrialPlan(trial_id=f"{run_id}-p{episode:05d}-{i:04d}", mode="replay", episode=episode, index=i,
+                      episode_trials=len(goals), seed=derive_seed(config.seed, _REPLAY_STREAM, episode, i),
+                      start_state=record.start_state, goal=record.goal)
+            for i, record in enumerate(goals)]
+
+
+def source_config(source: Path) -> RunConfig:
+    """The config of the run whose goals are replayed (the default config of the new run)."""
+    if not (source / "config.yaml").is_file():
+        raise UserError(f"--from-goals {source}: not a run folder (no config.yaml)")
+    try:
+        return from_dict(RunConfig, read_file(source / "config.yaml"))
+    except ConfigError as error:
+        raise UserError(f"--from-goals {source}/config.yaml: {error}") from None
+
+
+def offline_config(config: RunConfig, source: Path) -> RunConfig:
+    """``config`` turned into an offline run of ``source``'s goal dataset (checked now, not later).
+
+    No teachers (``curriculum.mode`` = ``none``), no trained intern, one episode per replay
+    episode; the goal file must exist, hold records of ``config.task`` and some valid goal.
+    """
+    goals = (source / FILE_NAME).resolve()
+    if not goals.is_file():
+        raise UserError(f"--from-goals {source}: no goal dataset ({goals} does not exist)")
+    curriculum = dataclasses.replace(config.curriculum, mode="none", train_intern=False)
+    offline = dataclasses.replace(config, curriculum=curriculum,
+                                  replay=dataclasses.replace(config.replay, goals=str(goals)))
+    episodes = load_replay(offline)
+    return dataclasses.replace(offline, curriculum=dataclasses.replace(curriculum, episodes=len(episodes)))
+
+
+def offline_run_config(source: Path, preset: str | None, config_file: str | None,
+                       overrides: list[str]) -> RunConfig:
+    """The config of ``mtasp train --from-goals SOURCE``: SOURCE's own config (services aside),
+    or the given preset/file, then the ``--set`` overrides, made offline (:func:`offline_config`)."""
+    source = Path(source)
+    if preset or config_file:
+        base = load_run_config(preset, config_file, overrides)
+    else:
+        data = to_dict(source_config(source))
+        data.pop("services", None)  # the new run starts its own
+        base = from_dict(RunConfig, apply_overrides(data, overrides))
+    return offline_config(base, source)
+
+
+def default_run_dir(source: Path) -> Path:
+    """Where ``--from-goals SOURCE`` writes without ``--run-dir``: ``SOURCE-offline`` next to it."""
+    source = Path(source).resolve()
+    return source.with_name(f"{source.name}-offline")

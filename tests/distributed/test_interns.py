@@ -1,0 +1,256 @@
+"""Interns: the turn without an intern, the lease, the offline schedule, and both interns end to end.
+
+The live intern attaches to a real ``mtasp train`` run as a client actor (separate
+processes on 127.0.0.1), is killed with SIGKILL, attaches again and stays to the end; the
+offline intern trains with ``mtasp train --from-goals`` on a recorded dataset.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from mtasp.config.base import to_dict
+from mtasp.config.run import load_run_config
+from mtasp.goal_dataset import GoalDatasetWriter, GoalRecord
+from mtasp.intern import lease
+from mtasp.intern.offline import replay_episodes
+from mtasp.turn import TurnConfig, TurnMachine
+from tests.distributed.test_end_to_end import QUICK, mtasp, rows
+from tests.helpers.services import REPO, wait_until
+
+pytest.importorskip("gymnasium_robotics")
+
+
+# --------------------------------------------------------------------------- the turn without its intern
+
+
+def _train_turn(task, seed: int = 3) -> TurnMachine:
+    machine = TurnMachine(task, TurnConfig("train", seed, teacher_steps=2, student_steps=3,
+                                           learners=("student", "intern")))
+    return machine
+
+
+def _play(machine: TurnMachine, tick, action, until=None):
+    while not tick.done and tick.role != until:
+        tick = machine.step(action)
+    return tick
+
+
+def test_an_intern_that_leaves_before_its_phase_is_not_attempted(fetch_reach):
+    machine = _train_turn(fetch_reach)
+    tick = machine.start()
+    assert machine.leave("intern") is None  # not acting: its phase is dropped
+    tick = _play(machine, tick, np.zeros(fetch_reach.spec.action.size, np.float32))
+    outcome = machine.outcome
+    if outcome.goal_valid:
+        assert outcome.attempted == {"student": True, "intern": False}
+        assert "intern" not in outcome.rewards and outcome.steps["intern"] == 0
+
+
+def test_an_intern_that_leaves_mid_phase_ends_it_truncated_and_the_turn_ends(fetch_reach):
+    zero = np.zeros(fetch_reach.spec.action.size, np.float32)
+    away = np.full(fetch_reach.spec.action.size, 0.5, np.float32)  # the teacher's goal is not s0's
+    for seed in range(10):  # a seed whose teacher goal is valid, so the intern plays
+        machine = _train_turn(fetch_reach, seed)
+        tick = _play(machine, machine.start(), away, until="intern")
+        if tick.role == "intern":
+            break
+    else:
+        pytest.skip("no valid teacher goal in 10 seeds")
+    tick = machine.step(zero)
+    left = machine.leave("intern")
+    assert left is not None and left.done
+    assert left.ended.role == "intern" and left.ended.truncated and not left.ended.terminated
+    assert machine.outcome.steps["intern"] == 1 and machine.outcome.success["intern"] is False
+    with pytest.raises(ValueError, match="optional learner"):
+        machine.leave("student")
+
+
+# --------------------------------------------------------------------------- the lease
+
+
+def test_the_lease_is_fresh_until_its_ttl_and_only_for_its_run(tmp_path: Path):
+    assert not lease.intern_attached(tmp_path, "run-a")
+    held = lease.write_lease(tmp_path, "run-a", ttl_s=30.0)
+    assert lease.intern_attached(tmp_path, "run-a") and not lease.intern_attached(tmp_path, "run-b")
+    assert not held.fresh(now=held.refreshed + 30.0) and held.fresh(now=held.refreshed + 29.0)
+    lease.release_lease(tmp_path)
+    assert not lease.lease_path(tmp_path).exists()
+
+
+# --------------------------------------------------------------------------- offline: schedule and bad input
+
+
+def _write_dataset(run_dir: Path, episodes: int, per_episode: int, overrides: list[str],
+                   task_name: str = "fetch-reach", invalid_every: int = 0) -> Path:
+    """A run folder holding a config and a goal dataset of random valid goals from real s0."""
+    from mtasp.tasks.registry import make_task
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = load_run_config("fetch-reach-quick", None, overrides)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
+    task, rng = make_task(task_name), np.random.default_rng(1)
+    with GoalDatasetWriter(run_dir / "goals.jsonl") as writer:
+        for episode in range(episodes):
+            for i in range(per_episode):
+                s0 = task.reset(int(rng.integers(2**31)))
+                valid = not (invalid_every and i % invalid_every == 0)
+                writer.append([GoalRecord(episode=episode, teacher=i % 2, trial=f"src-e{episode:05d}-{i:04d}",
+                                          start_state=s0, goal=task.sample_random_goal(rng), valid=valid)])
+    task.close()
+    return run_dir
+
+
+def test_replay_episodes_keep_the_recorded_order_and_skip_invalid_goals(tmp_path: Path):
+    from mtasp.goal_dataset import read_goal_dataset
+
+    source = _write_dataset(tmp_path / "src", episodes=3, per_episode=3, overrides=[], invalid_every=3)
+    episodes = replay_episodes(read_goal_dataset(source))
+    assert [[r.trial for r in goals] for goals in episodes] == [
+        [f"src-e{e:05d}-{i:04d}" for i in (1, 2)] for e in range(3)]
+
+
+def test_from_goals_without_a_dataset_names_the_missing_file(tmp_path: Path):
+    source = _write_dataset(tmp_path / "src", 1, 1, [])
+    (source / "goals.jsonl").unlink()
+    result = mtasp("train", "--from-goals", str(source), "--run-dir", str(tmp_path / "new"), timeout=60)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "goals.jsonl does not exist" in result.stderr and str(source.resolve()) in result.stderr
+    assert not (tmp_path / "new").exists()
+
+
+def test_from_goals_with_another_tasks_dataset_names_the_file(tmp_path: Path):
+    source = _write_dataset(tmp_path / "src", 1, 1, [])
+    result = mtasp("train", "--from-goals", str(source), "--preset", "driving-block",
+                   "--run-dir", str(tmp_path / "new"), timeout=60)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    line = result.stderr.strip().splitlines()[-1]
+    assert "goals.jsonl" in line and "fetch-reach" in line and "driving-block" in line, line
+
+
+def test_an_intern_for_a_run_that_does_not_exist_gets_a_clear_error(tmp_path: Path):
+    result = mtasp("intern", "--run", str(tmp_path / "no-such-run"), timeout=60)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    missing = tmp_path / "no-such-run"
+    assert result.stderr.strip() == (f"mtasp intern: error: no run at {missing} (no config.yaml): give the "
+                                     "folder of a run started with mtasp train")
+
+
+# --------------------------------------------------------------------------- the offline intern learns
+
+
+@pytest.mark.slow
+def test_an_offline_intern_trained_from_recorded_goals_beats_an_untrained_one(tmp_path: Path):
+    # The easiest FetchReach setting that learns in seconds: many updates per recorded goal.
+    learn = ["--set", "td3.batch_size=64", "--set", "curriculum.student_updates_per_episode=100",
+             "--set", "curriculum.eval_episodes=20"]
+    source = _write_dataset(tmp_path / "src", episodes=20, per_episode=6,
+                            overrides=["curriculum.eval_every=20"])
+    new = tmp_path / "offline"
+    result = mtasp("train", "--from-goals", str(source), "--run-dir", str(new), "--no-progress", *learn,
+                   timeout=240)
+    assert result.returncode == 0, result.stderr
+    config = yaml.safe_load((new / "config.yaml").read_text())
+    assert config["curriculum"]["mode"] == "none" and config["curriculum"]["episodes"] == 20
+    assert config["replay"]["goals"] == str((source / "goals.jsonl").resolve())
+    trained = json.loads((new / "trainer_stats.json").read_text())
+    assert trained["trials_replay"] == 20 * 6 and trained["errors"] == []
+    assert sorted(p.name for p in (new / "checkpoint" / "weights").glob("*")) == ["student.safetensors"]
+    evals = rows(new / "eval.csv")
+    untrained, final = float(evals[0]["success_rate"]), float(evals[-1]["success_rate"])
+    assert int(evals[0]["episode"]) == 0 and int(evals[-1]["episode"]) == 20
+    assert final > untrained, evals
+
+
+# --------------------------------------------------------------------------- the live intern
+
+
+# QUICK's N = 2, m = 2, 3 evaluation trials; evaluations after 0, 10, 20, 30 and 40 episodes. Episodes take
+# well under a second here: 40 leave the intern time to start, attach, learn, die and attach again.
+EPISODES, TRIALS_PER_EPISODE, EVAL_EVERY, EVAL_ROUNDS, EVAL_EPISODES = 40, 4, 10, 5, 3
+
+
+def _json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _start_intern(run_dir: Path, log: Path) -> subprocess.Popen:
+    with log.open("a") as out:
+        return subprocess.Popen([sys.executable, "-m", "mtasp", "intern", "--run", str(run_dir)], cwd=REPO,
+                                stdout=out, stderr=subprocess.STDOUT,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+@pytest.mark.slow
+def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_run(tmp_path: Path):
+    run_dir = tmp_path / "run"
+    argv = [sys.executable, "-m", "mtasp", "train", *QUICK, "--set", f"curriculum.episodes={EPISODES}",
+            "--set", f"curriculum.eval_every={EVAL_EVERY}", "--run-dir", str(run_dir), "--no-progress"]
+    train = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    interns: list[subprocess.Popen] = []
+    log = tmp_path / "intern.log"
+    stats = run_dir / "intern" / "stats.json"
+    try:
+        wait_until(lambda: rows_of(run_dir) >= 1 or train.poll() is not None, 120, "the first episode")
+        assert train.poll() is None, train.communicate()[1]
+        interns.append(_start_intern(run_dir, log))
+        wait_until(lambda: lease.intern_attached(run_dir, _json(run_dir / "run.json")["run_id"])
+                   or interns[0].poll() is not None, 60, "the intern's lease")
+        attached_at = rows_of(run_dir)
+        # Goals within the next episode: it plays an attempt before two more episodes end.
+        wait_until(lambda: _json(stats).get("attempts", 0) >= 1 or train.poll() is not None, 90,
+                   "the intern's first attempt")
+        assert _json(stats).get("attempts", 0) >= 1, log.read_text()[-3000:]
+        assert rows_of(run_dir) <= attached_at + 2
+        # Its transitions reach its learner: a replay buffer and an update round (N * m attempts).
+        wait_until(lambda: _json(stats).get("updates", 0) >= 1 or train.poll() is not None, 120,
+                   "the intern's first update")
+        first = _json(stats)
+        assert first["transitions"] > 0 and first["updates"] >= 1 and first["version"] >= 1, first
+        interns[0].send_signal(signal.SIGKILL)
+        interns[0].wait(30)
+        # Attach again; this one stays until the run ends, and scores itself at each evaluation.
+        interns.append(_start_intern(run_dir, log))
+        _, stderr = train.communicate(timeout=240)
+        assert train.returncode == 0, stderr
+        assert interns[1].wait(60) == 0, log.read_text()[-3000:]
+    finally:
+        for process in [train, *interns]:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    launched = _json(run_dir / "launcher_stats.json")
+    trained = _json(run_dir / "trainer_stats.json")
+    # The same trials and metrics as a run without an intern (tests/distributed/test_end_to_end.py).
+    expected = EPISODES * TRIALS_PER_EPISODE + EVAL_ROUNDS * EVAL_EPISODES
+    assert launched["trials_started"] == launched["trials_ended"] == trained["trials"] == expected
+    assert trained["errors"] == [] and trained.get("trials_failed", 0) == 0
+    assert [int(r["episode"]) for r in rows(run_dir / "metrics.csv")] == list(range(1, EPISODES + 1))
+    assert launched["intern_slots"] >= 2 * TRIALS_PER_EPISODE
+    assert "intern" not in trained["learner_versions"]  # the trainer never learned from the intern
+    assert "resumed from" in log.read_text()  # the second intern went on from the first one's weights
+    intern_evals = rows(run_dir / "intern" / "eval.csv")
+    assert intern_evals and int(intern_evals[-1]["episode"]) == EPISODES
+    assert all(0.0 <= float(r["intern_success_rate"]) <= 1.0 for r in intern_evals)
+    run_evals = {r["episode"]: r["success_rate"] for r in rows(run_dir / "eval.csv")}
+    assert all(run_evals[r["episode"]] == r["success_rate"] for r in intern_evals)
+    assert (run_dir / "intern" / "plot.png").read_bytes()[:4] == b"\x89PNG"
+    assert (run_dir / "intern" / "checkpoint" / "weights" / "intern.safetensors").is_file()
+    assert not lease.lease_path(run_dir).exists()  # the last intern released its lease
+
+
+def rows_of(run_dir: Path) -> int:
+    path = run_dir / "metrics.csv"
+    return len(rows(path)) if path.exists() else 0
