@@ -178,7 +178,7 @@ services:
     <<: *mtasp
     profiles: [intern]
     # A live intern: a Cogment client actor that joins the run's trials and learns from the
-    # teachers' goals. (`mtasp intern` is still being written; this is its expected command.)
+    # teachers' goals; it writes /runs/RUN/intern/ (docs/interns.md).
     command:
       - mtasp
       - intern

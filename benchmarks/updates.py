@@ -2,7 +2,7 @@
 
 Each case fills the learner's own replay buffers with synthetic transitions of the task's
 spec (sparse binary maps: a car blob, a few obstacle boxes), then times
-``MTASPLearner._batch`` + ``TD3.update``, i.e. sampling, unpacking the bit-packed maps,
+``MTASPLearner.minibatch`` + ``TD3.update``, i.e. sampling, unpacking the bit-packed maps,
 redrawing the goal channel and one TD3 step (the actor step every ``policy_delay``).
 The student's step includes its demonstration minibatch and the BC term.
 
@@ -78,10 +78,10 @@ def measure(task: str, agent: str, batch: int, overrides: list[str], threads: in
         learner.demos.add(synthetic_transitions(spec, 4096, rng, True))
     bc = config.curriculum.bc_weight if agent == "student" else 0.0
     for _ in range(5):  # warm-up: allocator, first-call overheads
-        target.td3.update(learner._batch(target), bc)
+        target.td3.update(learner.minibatch(target), bc)
     done, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        target.td3.update(learner._batch(target), bc)
+        target.td3.update(learner.minibatch(target), bc)
         done += 1
     return done / (time.perf_counter() - start)
 

@@ -5,7 +5,9 @@ phase it is, and steps the task on a worker thread (so the event loop keeps serv
 other trials). At the end it sends R_T, R_S and the intern's reward as Cogment rewards
 and the :class:`~mtasp.turn.TurnOutcome` on the final observation. Anything that goes
 wrong in a trial (a bad config, a bad action, a simulator error) ends that trial with an
-outcome whose ``error`` says what, which the trainer and the launcher report.
+outcome whose ``error`` says what, which the trainer and the launcher report. An optional
+learner (a client intern, ``docs/interns.md``) whose action the orchestrator marks unavailable
+leaves the turn (:meth:`~mtasp.turn.TurnMachine.leave`) and the trial goes on without it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,17 @@ from mtasp.task_pool import TaskPool
 from mtasp.turn import LEARNERS, Tick, TurnMachine
 
 log = logging.getLogger("mtasp.environment")
+
+
+# Learners that may be missing from a trial (a client intern that never joined, or left):
+# the orchestrator marks their actions unavailable, and they leave the turn (TurnMachine.leave).
+OPTIONAL_LEARNERS = ("intern",)
+
+
+def _leave(machine: TurnMachine, roles: list[str]) -> Tick | None:
+    """Let ``roles`` leave the turn; the next tick if the acting one was among them."""
+    ticks = [machine.leave(role) for role in roles]
+    return next((tick for tick in ticks if tick is not None), None)
 
 
 class TrialFailure(Exception):
@@ -79,12 +92,18 @@ class EnvironmentService:
                 raise TrialFailure("the trial was terminated before the turn finished")
             if event.type != cogment.EventType.ACTIVE or not event.actions:
                 continue
-            received = event.actions[indices[tick.role]]
-            if received.status != cogment.ActorStatus.ACTIVE or received.action is None:
-                raise TrialFailure(f"the {tick.role} actor did not act at step {tick.step} "
-                                   f"({received.status.name})")
-            values = codec.decode_action(received.action, spec)
-            tick = await self.offload(machine.step, values)
+            absent = [role for role in OPTIONAL_LEARNERS if role in machine.config.learners
+                      and event.actions[indices[role]].status != cogment.ActorStatus.ACTIVE]
+            left = await self.offload(_leave, machine, absent) if absent else None
+            if left is not None:
+                tick = left  # the acting (optional) learner left: its phase ended, its action is void
+            else:
+                received = event.actions[indices[tick.role]]
+                if received.status != cogment.ActorStatus.ACTIVE or received.action is None:
+                    raise TrialFailure(f"the {tick.role} actor did not act at step {tick.step} "
+                                       f"({received.status.name})")
+                values = codec.decode_action(received.action, spec)
+                tick = await self.offload(machine.step, values)
             if not tick.done:
                 session.produce_observations([("*", codec.encode_observation(tick, spec))])
                 continue

@@ -27,7 +27,6 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -39,7 +38,7 @@ from mtasp.learning.policy import Policy
 from mtasp.learning.rewards import RewardTable
 from mtasp.rollout import Phase, Rollout
 from mtasp.tasks.base import GoalTask, TaskObservation
-from mtasp.turn import Role, TurnConfig, TurnMachine
+from mtasp.turn import Role, TurnConfig, TurnMachine, TurnOutcome
 
 BASELINES = ("mtasp", "single_teacher", "no_curriculum")
 
@@ -70,7 +69,7 @@ class _PhaseRecorder:
 
 
 def run_turn(task: GoalTask, turn: TurnConfig, policies: dict[str, Policy], explore_sigma: float,
-             rng: np.random.Generator) -> tuple[Any, dict[Role, Phase]]:
+             rng: np.random.Generator) -> tuple[TurnOutcome, dict[Role, Phase]]:
     """Play one turn with ``policies`` (role -> Policy); the outcome and each role's phase."""
     machine = TurnMachine(task, turn)
     tick = machine.start()

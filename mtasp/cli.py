@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("mtasp.commands.evaluate", "success rate on random goals of a run's saved weights"),
     "plot": ("mtasp.commands.plot", "draw a run's success and coverage plot (plot.png)"),
     "local": ("mtasp.algorithm", "run Algorithm 1 (or a baseline) in one process, without Cogment"),
+    "intern": ("mtasp.commands.intern", "attach a live intern (a client actor) to a running training run"),
 }
 
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mtasp.atomic import cut_torn_tail
 from mtasp.errors import UserError
 from mtasp.tasks.base import StartState
 
@@ -65,25 +66,14 @@ class GoalRecord:
         )
 
 
-def _complete_length(path: Path) -> int:
-    """Bytes of ``path`` up to and including its last newline (0 for a missing file)."""
-    if not path.exists():
-        return 0
-    data = path.read_bytes()
-    return data.rfind(b"\n") + 1
-
-
 class GoalDatasetWriter:
     """Appends :class:`GoalRecord` lines durably; reopening resumes after the last whole record."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        keep = _complete_length(self.path)
+        cut_torn_tail(self.path)  # a torn last line from a crash: drop it
         self._file = open(self.path, "ab")  # noqa: SIM115 - kept open for appends, closed in close()
-        if self._file.tell() != keep:  # a torn last line from a crash: drop it
-            self._file.truncate(keep)
-            self._file.seek(keep)
 
     def append(self, records: Iterable[GoalRecord]) -> int:
         """Write ``records`` (one ``write`` each) and make them durable; return how many."""
@@ -95,6 +85,10 @@ class GoalDatasetWriter:
             self._file.flush()
             os.fsync(self._file.fileno())
         return count
+
+    def size(self) -> int:
+        """Bytes written so far (every one a whole record): what a checkpoint records."""
+        return self._file.tell()
 
     def close(self) -> None:
         self._file.close()

@@ -18,7 +18,7 @@ import io
 import math
 from pathlib import Path
 
-from mtasp.services.model_registry.storage import atomic_write
+from mtasp.atomic import atomic_write
 
 TABLES = ("metrics", "eval")
 
@@ -26,14 +26,24 @@ TABLES = ("metrics", "eval")
 class MetricsLog:
     """Collects rows per table and mirrors them to CSV files and TensorBoard."""
 
-    def __init__(self, run_dir: str | Path, tensorboard: bool = True) -> None:
+    def __init__(self, run_dir: str | Path, tensorboard: bool = True, purge_step: int | None = None) -> None:
+        """``purge_step``: a resumed run's first new step (TensorBoard drops older events from it on)."""
         self.run_dir = Path(run_dir)
         self.rows: dict[str, list[dict[str, float | int | str]]] = {table: [] for table in TABLES}
         self._writer = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._writer = SummaryWriter(str(self.run_dir / "tensorboard"))
+            self._writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=purge_step)
+
+    def restore(self, rows: dict[str, list[dict[str, float | int | str]]]) -> None:
+        """Start from these rows (a resumed run's kept ones) and rewrite each table with them."""
+        for table, kept in rows.items():
+            if table not in self.rows:
+                raise KeyError(f"unknown metrics table '{table}'; tables: {', '.join(TABLES)}")
+            self.rows[table] = [dict(row) for row in kept]
+            if (self.run_dir / f"{table}.csv").exists():
+                self._write_csv(table)
 
     def add(self, table: str, row: dict[str, float | int | str]) -> None:
         if table not in self.rows:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import struct
 from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -62,16 +63,55 @@ class Announcement:
 
 
 async def publish_weights(registry: Any, run_id: str, weights: Mapping[str, bytes],
-                          announcement: Announcement) -> dict[str, int]:
-    """Publish one version of every agent (the announcing student last); their registry versions."""
+                          announcement: Announcement, store: bool = False) -> dict[str, int]:
+    """Publish one version of every agent (the announcing student last); their registry versions.
+
+    With ``store`` the versions are archived (they survive a restart of the registry).
+    """
     order = sorted(weights, key=lambda agent: agent == ANNOUNCING_AGENT)
     versions = {}
+    send = registry.store_model if store else registry.publish_model
     for agent in order:
         properties = announcement.to_properties() if agent == ANNOUNCING_AGENT else {
             "episode": str(announcement.episode)}
-        info = await registry.publish_model(model_id(run_id, agent), weights[agent], properties)
+        info = await send(model_id(run_id, agent), weights[agent], properties)
         versions[agent] = info.iteration
     return versions
+
+
+async def already_published(registry: Any, run_id: str, weights: Mapping[str, bytes],
+                            episode: int) -> set[str]:
+    """The agents whose latest registry version already holds exactly ``weights`` for ``episode``.
+
+    A trainer resumed from a checkpoint whose weights made it to the registry before the
+    crash publishes them again only for the agents that lack them (no duplicate versions).
+    """
+    present = set()
+    for agent, data in weights.items():
+        model = model_id(run_id, agent)
+        if await registry.get_model_info(model) is None:
+            continue
+        latest = await registry.get_iteration_info(model, -1)
+        if latest is None or dict(latest.properties).get("episode") != str(episode):
+            continue
+        if same_safetensors(await registry.retrieve_model(model, latest.iteration), data):
+            present.add(agent)
+    return present
+
+
+def same_safetensors(a: bytes, b: bytes) -> bool:
+    """Whether two safetensors files hold the same tensors and metadata.
+
+    Not a byte comparison: the writer orders the metadata entries of its header arbitrarily.
+    """
+    def parts(data: bytes) -> tuple[dict, bytes]:
+        (size,) = struct.unpack("<Q", data[:8])
+        return json.loads(data[8:8 + size]), data[8 + size:]
+
+    try:
+        return parts(a) == parts(b)
+    except (struct.error, ValueError):
+        return False
 
 
 class PolicyStore:

@@ -9,9 +9,9 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+from mtasp.atomic import atomic_write
 from mtasp.errors import UserError
 from mtasp.metrics import read_table
-from mtasp.services.model_registry.storage import atomic_write
 
 PLOT_FILE = "plot.png"
 

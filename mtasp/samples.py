@@ -83,12 +83,19 @@ class TrialRecord:
 
 
 class TrialRecorder:
-    """Accumulates one trial's samples (:meth:`add`) and rebuilds it (:meth:`finish`)."""
+    """Accumulates one trial's samples (:meth:`add`) and rebuilds it (:meth:`finish`).
 
-    def __init__(self, trial_id: str, spec: TaskSpec, config: pb.TrialConfig) -> None:
+    ``roles`` limits the rebuild to those phases: the trainer skips a client intern's (it
+    learns in its own process), a live intern skips everyone else's (it only knows its own
+    actions).
+    """
+
+    def __init__(self, trial_id: str, spec: TaskSpec, config: pb.TrialConfig,
+                 roles: tuple[Role, ...] | None = None) -> None:
         self.trial_id = trial_id
         self.spec = spec
         self.config = config
+        self.roles = roles  # the phases to rebuild (None: all); others' ticks are skipped
         self.samples = 0
         self._phases: dict[Role, _PhaseBuilder] = {}
         self._current: Role | None = None
@@ -99,12 +106,12 @@ class TrialRecorder:
         self.samples += 1
         if observation is None:
             return
-        if observation.HasField("ended"):
+        if observation.HasField("ended") and self._tracks(codec.PHASE_TO_ROLE.get(observation.ended.phase)):
             self._close(observation.ended)
         if observation.HasField("outcome"):
             self._outcome = observation.outcome
         role = codec.message_role(observation)
-        if role is None:
+        if role is None or not self._tracks(role):
             return
         builder = self._phases.setdefault(role, _PhaseBuilder())
         if builder.closed:
@@ -119,6 +126,9 @@ class TrialRecorder:
         builder.add_state(observation.state, self.spec)
         builder.actions.append(codec.decode_action(action, self.spec))
         builder.versions.append(action.policy_version)
+
+    def _tracks(self, role: Role | None) -> bool:
+        return self.roles is None or role in self.roles
 
     def _close(self, ended: pb.PhaseEnd) -> None:
         role = codec.PHASE_TO_ROLE.get(ended.phase)

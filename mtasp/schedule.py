@@ -12,11 +12,12 @@ replays the same turns whatever the number of trials in flight.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from mtasp.config.algorithm import MTASPConfig
+from mtasp.tasks.base import StartState
 from mtasp.turn import Mode
 
 _STREAMS = {"train": 1, "actor": 2}
@@ -34,6 +35,8 @@ class TrialPlan:
     seed: int
     teacher_index: int = -1
     agent: str = "student"
+    start_state: StartState | None = field(default=None, compare=False)  # replay: the recorded s0
+    goal: np.ndarray | None = field(default=None, compare=False)         # replay: the recorded goal
 
     def actor_seed(self, run_seed: int, role: str) -> int:
         """The exploration-noise seed of ``role`` in this trial."""

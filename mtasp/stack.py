@@ -17,10 +17,15 @@ get ready within ``services.startup_timeout_s`` stops the start-up with a
 process groups, so a Ctrl-C reaches the launcher (which terminates its trials) and not
 them; :meth:`Stack.stop` then stops them, the trainer first (it drains its trials and
 writes its results), with SIGTERM, then SIGKILL after ``services.stop_timeout_s``.
+
+Every service dies with the process that started it (Linux ``PR_SET_PDEATHSIG``), so a
+``kill -9`` of ``mtasp train`` leaves no orphan writing to the run folder; while it runs,
+:mod:`mtasp.supervisor` restarts a dead environment or actor service (:meth:`Stack.restart`).
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import signal
@@ -28,18 +33,28 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import grpc
 
+from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
-from mtasp.services.model_registry.storage import atomic_write
 
 LOG_DIR = "logs"
 SERVICES_FILE = "services.json"
+PR_SET_PDEATHSIG = 1
 READY_POLL_S = 0.25  # the longest a dead service goes unnoticed while we wait on its port
+
+
+def die_with_parent() -> None:
+    """In a child, before exec: be SIGKILLed when the parent dies (Linux; elsewhere a no-op)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -55,6 +70,8 @@ class ServiceProcess:
     url: str
     process: subprocess.Popen
     log_path: Path
+    argv: list[str] = field(default_factory=list)
+    restarts: int = 0
 
     def log_tail(self, lines: int = 15) -> str:
         try:
@@ -77,8 +94,10 @@ class ServiceProcess:
 class Stack:
     """The services of one run; endpoints of services started elsewhere are passed through."""
 
-    def __init__(self, config: RunConfig, run_dir: Path, run_id: str, host: str = "127.0.0.1") -> None:
+    def __init__(self, config: RunConfig, run_dir: Path, run_id: str, host: str = "127.0.0.1",
+                 resume: bool = False) -> None:
         self.config = config
+        self.resume = resume  # the trainer continues the run from its checkpoint
         self.run_dir = Path(run_dir)
         self.run_id = run_id
         self.host = host
@@ -127,7 +146,8 @@ class Stack:
             "actors": python + ["actors", "--port", str(port), "--model-registry", registry,
                                 "--workers", str(services.actor_workers)],
             "datalog": python + ["trainer", "--port", str(port), "--run-dir", str(self.run_dir),
-                                 "--run-id", self.run_id, "--model-registry", registry],
+                                 "--run-id", self.run_id, "--model-registry", registry]
+                       + (["--resume"] if self.resume else []),
         }[name]
 
     def _spawn(self, name: str, argv: list[str]) -> None:
@@ -136,8 +156,23 @@ class Stack:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "MTASP_BIND_HOST": self.host}
         with log_path.open("ab") as log:
             process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                       stdin=subprocess.DEVNULL, start_new_session=True)
-        self.processes.append(ServiceProcess(name, self.urls[name], process, log_path))
+                                       stdin=subprocess.DEVNULL, start_new_session=True,
+                                       preexec_fn=die_with_parent)
+        self.processes.append(ServiceProcess(name, self.urls[name], process, log_path, argv))
+
+    def dead(self) -> list[ServiceProcess]:
+        """The services started here that have exited."""
+        return [service for service in self.processes if service.process.poll() is not None]
+
+    def restart(self, service: ServiceProcess) -> ServiceProcess:
+        """Start a dead service again (same port, same arguments) and wait until it is ready."""
+        self.processes.remove(service)
+        self._spawn(service.name, service.argv)
+        fresh = self.processes[-1]
+        fresh.restarts = service.restarts + 1
+        self._write_services_file()
+        self._wait_ready(fresh, fresh.url.removeprefix("grpc://"))
+        return fresh
 
     def _wait_ready(self, service: ServiceProcess, address: str) -> None:
         timeout = self.config.services.startup_timeout_s

@@ -167,6 +167,23 @@ class TurnMachine:
         ended = PhaseEnd(role, observation, terminated=reached, truncated=not reached)
         return self._next_phase(ended)
 
+    def leave(self, role: Role) -> Tick | None:
+        """An optional learner (the intern, never the student) leaves the turn.
+
+        Its phase is dropped if it has not begun (it is then not ``attempted``). If it is
+        the acting role, its phase ends now, truncated and unsuccessful, and the next tick
+        is returned (the turn goes on, or ends); otherwise ``None``.
+        """
+        if role == "student" or role not in self.config.learners:
+            raise ValueError(f"only an optional learner can leave a turn, not {role!r}")
+        if self._role == role:
+            self.outcome.success[role] = False
+            ended = PhaseEnd(role, self.task.observe(), terminated=False, truncated=True)
+            return self._next_phase(ended)
+        if role in self._phases:
+            self._phases.remove(role)
+        return None
+
     # ------------------------------------------------------------------ phases
 
     def _set_goal(self, goal: np.ndarray, validity) -> None:

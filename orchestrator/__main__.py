@@ -13,10 +13,10 @@ import logging
 import sys
 from pathlib import Path
 
+from mtasp.atomic import atomic_write
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
-from mtasp.services.model_registry.storage import atomic_write
 from orchestrator.launcher import Launcher
 from orchestrator.trials import Endpoints
 
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     endpoints = Endpoints(orchestrator=args.orchestrator, model_registry=args.model_registry,
                           environment=args.environment, actors=args.actors, datalog=args.datalog)
-    launcher = Launcher(config, args.run_id, endpoints, progress=not args.no_progress)
+    launcher = Launcher(config, args.run_id, endpoints, progress=not args.no_progress, run_dir=args.run_dir)
     code = 0
     try:
         asyncio.run(launcher.run())

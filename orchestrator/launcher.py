@@ -11,6 +11,17 @@ Failure is loud and bounded: a trial that does not end within ``trial_timeout_s`
 publication that does not come within ``publish_timeout_s``, a trial the orchestrator
 refuses, or an error the trainer announces (a failed trial) stops the run with a
 :class:`~mtasp.errors.UserError` naming it. Ctrl-C terminates the trials in flight.
+
+Lost trials are retried: a trial that the orchestrator hard-ended because a service went
+away (the trainer reports it, :mod:`mtasp.trial_reports`) is logged, counted in the stats,
+noted on the progress bar, and started again as ``TRIAL-rK`` after a backoff
+(``launcher.trial_retries`` times at most, waiting ``launcher.retry_backoff_s`` doubled each
+time). A resumed run (``mtasp train --resume``) starts at the episode the trainer announces.
+
+Interns (docs/interns.md): while a live intern's lease in ``RUN_DIR/intern/`` is fresh, a
+training trial gets its optional ``cogment://client`` slot (waiting at most
+``launcher.intern_join_timeout_s`` for it to join); an offline run (``replay.goals``) plays
+replay trials of the recorded goals instead of teachers' trials.
 """
 
 from __future__ import annotations
@@ -21,7 +32,8 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Awaitable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, TypeVar
 
 import cogment
@@ -30,12 +42,16 @@ from tqdm import tqdm
 
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
+from mtasp.intern.lease import intern_attached
+from mtasp.intern.offline import load_replay, replay_trials
 from mtasp.model_sync import ANNOUNCING_AGENT, Announcement, model_id
 from mtasp.schedule import TrialPlan, evaluation_due, evaluation_trials, training_trials
 from mtasp.tasks.registry import task_spec
+from mtasp.trial_reports import LostTrial, ReportFollower, evaluation_key
 from orchestrator.trials import Endpoints, trial_parameters
 
 log = logging.getLogger("mtasp.launcher")
+MAX_BACKOFF_S = 30.0
 T = TypeVar("T")
 
 
@@ -47,15 +63,22 @@ class LaunchStats:
     trials_ended: int = 0
     samples: int = 0                       # sum over ended trials of their ticks (= datalog samples)
     by_mode: Counter = field(default_factory=Counter)
+    trial_s: Counter = field(default_factory=Counter)  # mode[+intern] -> summed start-to-end seconds
+    intern_slots: int = 0                  # ended trials that carried a live intern's slot
     episodes: int = 0
     wall_s: float = 0.0
     interrupted: bool = False
     error: str = ""
+    trials_lost: int = 0                   # trials the trainer reported lost (a service went away)
+    retries: int = 0                       # ... and started again
+    lost: list[dict[str, Any]] = field(default_factory=list)  # each one: id, mode, episode, reason
 
     def to_dict(self) -> dict[str, Any]:
         return {"trials_started": self.trials_started, "trials_ended": self.trials_ended,
                 "samples": self.samples, "by_mode": dict(self.by_mode), "episodes": self.episodes,
-                "wall_s": self.wall_s, "interrupted": self.interrupted, "error": self.error}
+                "trial_s": dict(self.trial_s), "intern_slots": self.intern_slots,
+                "wall_s": self.wall_s, "interrupted": self.interrupted, "error": self.error,
+                "trials_lost": self.trials_lost, "retries": self.retries, "lost": self.lost}
 
 
 class AnnouncementFollower:
@@ -167,13 +190,17 @@ class TrialWatcher:
 class Launcher:
     """Runs one training run's trials against running services."""
 
-    def __init__(self, config: RunConfig, run_id: str, endpoints: Endpoints, progress: bool = True) -> None:
+    def __init__(self, config: RunConfig, run_id: str, endpoints: Endpoints, progress: bool = True,
+                 run_dir: Path | None = None) -> None:
         self.config = config
         self.run_id = run_id
         self.endpoints = endpoints
         self.spec = task_spec(config.task)
         self.stats = LaunchStats()
         self.progress = progress
+        self.run_dir = run_dir  # where a live intern's lease is looked for (None: no live intern)
+        # An offline run (mtasp train --from-goals) replays recorded goals instead of teachers'.
+        self._replay = load_replay(config) if config.replay.goals else None
         self._in_flight: set[str] = set()
 
     async def run(self) -> LaunchStats:
@@ -185,10 +212,13 @@ class Launcher:
         self.controller = controller
         watcher = TrialWatcher(controller)
         follower = AnnouncementFollower(registry, self.run_id)
-        bar = tqdm(total=self.config.curriculum.episodes, unit="episode", disable=not self.progress,
-                   desc=f"{self.config.task} N={self.config.curriculum.n_teachers}", dynamic_ncols=True)
+        self._reports = ReportFollower(registry, self.run_id)
+        self._bar = bar = tqdm(total=self.config.curriculum.episodes, unit="episode",
+                               disable=not self.progress, dynamic_ncols=True,
+                               desc=f"{self.config.task} N={self.config.curriculum.n_teachers}")
         try:
             watcher.start()
+            self._reports.start()
             announcement = await follower.start(self.config.launcher.publish_timeout_s)
             await self._episodes(watcher, follower, announcement, bar)
         except asyncio.CancelledError:
@@ -202,22 +232,94 @@ class Launcher:
             await self._terminate_in_flight()
             await watcher.close()
             await follower.close()
+            await self._reports.close()
             self.stats.wall_s = time.perf_counter() - started
         return self.stats
 
     async def _episodes(self, watcher: TrialWatcher, follower: AnnouncementFollower,
                         announcement: Announcement, bar: tqdm) -> None:
         config, c = self.config, self.config.curriculum
-        for episode in range(c.episodes):
+        bar.update(min(announcement.episode, c.episodes))  # a resumed run starts where the trainer is
+        self.stats.episodes = announcement.episode
+        for episode in range(announcement.episode, c.episodes):
             plans = evaluation_trials(config, self.run_id, episode) if evaluation_due(config, episode) else []
-            plans += training_trials(config, self.run_id, episode)
-            await race(self._run_trials(plans, watcher, announcement), follower.error)
-            announcement = await follower.wait_for(episode + 1, config.launcher.publish_timeout_s)
+            plans += self._training_plans(episode)
+            published = follower.wait_for(episode + 1, config.launcher.publish_timeout_s)
+            announcement = await self._run_round(plans, watcher, announcement, follower, published)
             self.stats.episodes = episode + 1
             bar.set_postfix(_postfix(announcement.summary), refresh=False)
             bar.update(1)
         final = evaluation_trials(config, self.run_id, c.episodes)
-        await race(self._run_trials(final, watcher, announcement), follower.error)
+        keys = {evaluation_key(plan.episode, plan.agent) for plan in final}
+        evaluated = race(self._reports.wait(lambda report: keys <= set(report.evaluated)), follower.error,
+                         config.launcher.publish_timeout_s)
+        await self._run_round(final, watcher, announcement, follower, evaluated)
+
+    async def _run_round(self, plans: list[TrialPlan], watcher: TrialWatcher, announcement: Announcement,
+                         follower: AnnouncementFollower, done: Awaitable[T]) -> T:
+        """Run ``plans``, and again those the trainer reports lost, until ``done`` (the round is in).
+
+        ``done`` is what says the trainer has every trial of the round: the next episode's
+        announcement, or the final evaluation in the trial report.
+        """
+        done_task = asyncio.ensure_future(done)
+        attempts = {plan.trial_id: (plan, 0) for plan in plans}  # trial id -> (its first plan, retry)
+        batch = plans
+        try:
+            while True:
+                if batch:
+                    await race(self._run_trials(batch, watcher, announcement), follower.error)
+                lost_task = asyncio.ensure_future(self._reports.lost_among(set(attempts)))
+                await asyncio.wait({done_task, lost_task}, return_when=asyncio.FIRST_COMPLETED)
+                if done_task.done():
+                    lost_task.cancel()
+                    return done_task.result()
+                batch = await self._retry(lost_task.result(), attempts)
+        except TimeoutError:
+            limit = self.config.launcher.publish_timeout_s
+            raise UserError(f"the trainer did not report the trials of episode {plans[0].episode} within "
+                            f"{limit:.0f} s (see the trainer's log)") from None
+        finally:
+            done_task.cancel()
+
+    async def _retry(self, lost: list[LostTrial],
+                     attempts: dict[str, tuple[TrialPlan, int]]) -> list[TrialPlan]:
+        """Report lost trials (log, stats, progress bar) and, after a backoff, their next attempts."""
+        limits = self.config.launcher
+        plans = []
+        for trial in lost:
+            plan, attempt = attempts.pop(trial.trial_id)
+            self.stats.trials_lost += 1
+            self.stats.lost.append({"trial_id": trial.trial_id, "mode": trial.mode, "episode": trial.episode,
+                                    "reason": trial.reason})
+            if attempt >= limits.trial_retries:
+                raise UserError(f"trial {trial.trial_id} was lost ({trial.reason}); it was tried "
+                                f"{attempt + 1} times (launcher.trial_retries = {limits.trial_retries})")
+            retry = replace(plan, trial_id=f"{plan.trial_id}-r{attempt + 1}")
+            attempts[retry.trial_id] = (plan, attempt + 1)
+            plans.append(retry)
+            self.stats.retries += 1
+            self._note(f"trial {trial.trial_id} lost: {trial.reason}; retrying as {retry.trial_id}")
+        self._bar.set_postfix({"lost": self.stats.trials_lost}, refresh=True)
+        worst = max(attempts[plan.trial_id][1] for plan in plans)
+        await asyncio.sleep(min(limits.retry_backoff_s * 2 ** (worst - 1), MAX_BACKOFF_S))
+        return plans
+
+    def _note(self, message: str) -> None:
+        """A warning in the log, above the progress bar when there is one."""
+        if self.progress:
+            self._bar.write(f"launcher: warning: {message}")
+        log.warning("%s", message)
+
+    def _training_plans(self, episode: int) -> list[TrialPlan]:
+        if self._replay is not None:
+            return replay_trials(self.config, self.run_id, episode, self._replay)
+        return training_trials(self.config, self.run_id, episode)
+
+    def _intern_slot(self, plan: TrialPlan) -> bool:
+        """Whether ``plan`` gets the optional live-intern slot (a training trial, a fresh lease)."""
+        return (plan.mode == "train" and self.run_dir is not None and not self.config.curriculum.train_intern
+                and intern_attached(self.run_dir, self.run_id))
 
     async def _run_trials(self, plans: list[TrialPlan], watcher: TrialWatcher,
                           announcement: Announcement) -> None:
@@ -236,8 +338,11 @@ class Launcher:
             raise _first_user_error(group) from None
 
     async def _run_trial(self, plan: TrialPlan, watcher: TrialWatcher, announcement: Announcement) -> None:
-        params = trial_parameters(plan, self.config, self.spec, self.run_id, self.endpoints, announcement)
+        intern = self._intern_slot(plan)
+        params = trial_parameters(plan, self.config, self.spec, self.run_id, self.endpoints, announcement,
+                                  intern_client=intern)
         ended = watcher.expect(plan.trial_id)
+        began = time.perf_counter()
         try:
             trial_id = await self.controller.start_trial(trial_id_requested=plan.trial_id,
                                                          trial_params=params)
@@ -256,6 +361,8 @@ class Launcher:
                             "(see the environment and actor logs)") from None
         self._in_flight.discard(trial_id)
         self.stats.trials_ended += 1
+        self.stats.trial_s[plan.mode + ("+intern" if intern else "")] += time.perf_counter() - began
+        self.stats.intern_slots += int(intern)
         self.stats.samples += int(info.tick_id) + 1
 
     async def _terminate_in_flight(self) -> None:

@@ -23,6 +23,8 @@ from mtasp.tasks.base import TaskSpec
 from mtasp.turn import TurnConfig
 
 ENVIRONMENT_NAME = "env"
+CLIENT_ENDPOINT = "cogment://client"
+INTERN_PROPERTY = "intern"  # trial property: set to CLIENT_ENDPOINT when the trial has a client intern slot
 
 
 @dataclass(frozen=True)
@@ -37,25 +39,34 @@ class Endpoints:
 
 
 def trial_parameters(plan: TrialPlan, config: RunConfig, spec: TaskSpec, run_id: str, endpoints: Endpoints,
-                     announcement: Announcement) -> cogment.TrialParameters:
-    """The full parameters of one trial; actors wait for the weights ``announcement`` names."""
+                     announcement: Announcement, intern_client: bool = False) -> cogment.TrialParameters:
+    """The full parameters of one trial; actors wait for the weights ``announcement`` names.
+
+    ``intern_client`` adds the optional ``cogment://client`` slot of a live intern to a
+    training trial (``mtasp intern``; the trial's ``intern`` property says so).
+    """
     c = config.curriculum
     train = plan.mode == "train"
     learners = ("student", "intern") if train and c.train_intern else ("student",)
     turn = TurnConfig(mode=plan.mode, seed=plan.seed, teacher_steps=c.teacher_steps,
                       student_steps=c.student_steps, learners=learners,
-                      rewards=RewardTable.from_config(c, spec), teacher_index=max(plan.teacher_index, 0))
+                      rewards=RewardTable.from_config(c, spec), teacher_index=max(plan.teacher_index, 0),
+                      replay_start_state=plan.start_state, replay_goal=plan.goal)
     actors = []
     if train:
         actors.append(_actor(plan, config, run_id, endpoints, announcement, "teacher",
                              teacher_name(plan.teacher_index)))
     actors += [_actor(plan, config, run_id, endpoints, announcement, role, role if train else plan.agent)
                for role in learners]
+    properties = {"run_id": run_id, "mode": plan.mode, "episode": str(plan.episode)}
+    if intern_client and train and "intern" not in learners:
+        actors.append(_intern_client(plan, config, run_id, endpoints, announcement))
+        properties[INTERN_PROPERTY] = CLIENT_ENDPOINT
     trial = pb.TrialConfig(run_id=run_id, episode=plan.episode, mode=codec.MODE_TO_PB[plan.mode],
                            trial_index=plan.index, episode_trials=plan.episode_trials, agent=plan.agent)
     return cogment.TrialParameters(
         cog_settings,
-        properties={"run_id": run_id, "mode": plan.mode, "episode": str(plan.episode)},
+        properties=properties,
         environment_name=ENVIRONMENT_NAME, environment_endpoint=endpoints.environment,
         environment_implementation="turn",
         environment_config=codec.encode_env_config(config.task, turn, trial),
@@ -78,3 +89,13 @@ def _actor(plan: TrialPlan, config: RunConfig, run_id: str, endpoints: Endpoints
     )
     return cogment.ActorParameters(cog_settings, class_name=role, name=role, endpoint=endpoints.actors,
                                    implementation=role, config=actor_config)
+
+
+def _intern_client(plan: TrialPlan, config: RunConfig, run_id: str, endpoints: Endpoints,
+                   announcement: Announcement) -> cogment.ActorParameters:
+    """The live intern's seat: optional, joined by a client actor within ``intern_join_timeout_s``."""
+    params = _actor(plan, config, run_id, endpoints, announcement, "intern", "intern")
+    params.endpoint = CLIENT_ENDPOINT
+    params.optional = True
+    params.initial_connection_timeout = config.launcher.intern_join_timeout_s
+    return params

@@ -1,14 +1,19 @@
 """``python -m trainer --run-dir RUN --run-id ID --port P --model-registry URL``: serve until SIGTERM.
 
 On SIGINT/SIGTERM the trainer lets the trials still streaming finish (bounded), then
-writes its final weights, stats and plot, and exits.
+writes its final weights, stats and plot, and exits. With ``--resume`` it continues a killed
+run from ``RUN/checkpoint`` (docs/crash-safety.md). One trainer at a time writes a run
+folder: it holds ``RUN/.trainer.lock`` while it runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import fcntl
+import os
 import sys
+import time
 from pathlib import Path
 
 import cogment
@@ -17,9 +22,12 @@ from mtasp.cogment_sdk import check_reachable, configure_logging, make_context, 
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
-from mtasp.model_sync import publish_weights
+from mtasp.model_sync import already_published, publish_weights
 from mtasp.training import TrainerCore
+from mtasp.trial_reports import publish_report
 from trainer.service import TrainerService
+
+LOCK_POLL_S = 0.1
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -33,6 +41,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="on stop, how long to wait for trials still streaming (default 30 s)")
     parser.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                         help="how long to wait for the model registry to answer (default 30 s)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the killed run in --run-dir from its checkpoint")
+    parser.add_argument("--lock-timeout", type=float, default=15.0, metavar="S",
+                        help="how long to wait for a dying trainer of the same run to let go (default 15 s)")
     parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     return parser.parse_args(argv)
 
@@ -42,10 +54,21 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
     context = make_context("mtasp-trainer")
     registry = await context.get_model_registry_v2(cogment.Endpoint(args.model_registry))
 
-    async def publish(weights, announcement) -> None:
-        await publish_weights(registry, args.run_id, weights, announcement)
+    check_again = args.resume  # the checkpoint's weights may be in the registry already
 
-    core = TrainerCore(config, args.run_dir, publish)
+    async def publish(weights, announcement) -> None:
+        nonlocal check_again
+        if check_again:
+            check_again = False
+            present = await already_published(registry, args.run_id, weights, announcement.episode)
+            weights = {agent: data for agent, data in weights.items() if agent not in present}
+        await publish_weights(registry, args.run_id, weights, announcement,
+                              store=config.checkpoint.store_versions)
+
+    async def report(trial_report) -> None:
+        await publish_report(registry, args.run_id, trial_report)
+
+    core = TrainerCore(config, args.run_dir, publish, report=report, resume=args.resume)
     service = TrainerService(core)
     service.register(context)
 
@@ -59,11 +82,28 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
         await core.close()
 
 
+def lock_run(run_dir: Path, timeout_s: float) -> int:
+    """Hold ``RUN/.trainer.lock`` (released when this process ends, however it ends)."""
+    path = run_dir / ".trainer.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                os.close(fd)
+                raise UserError(f"another trainer holds {path}: is this run still running?") from None
+            time.sleep(LOCK_POLL_S)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     configure_logging(args.log_level)
     try:
         config = from_dict(RunConfig, read_file(args.run_dir / "config.yaml"))
+        lock_run(args.run_dir, args.lock_timeout)
         asyncio.run(serve(args, config))
     except (UserError, ConfigError, OSError) as error:
         print(f"trainer: error: {error}", file=sys.stderr)

@@ -8,10 +8,12 @@ import logging
 import cogment
 from cogment.datalog import DatalogSession
 
+from mtasp import codec
 from mtasp.codec import CodecError
 from mtasp.samples import RecordError, TrialRecorder
 from mtasp.spec import pb
 from mtasp.training import TrainerCore
+from mtasp.trial_reports import LostTrial, termination_reason
 
 log = logging.getLogger("mtasp.trainer")
 
@@ -44,9 +46,11 @@ class TrainerService:
         env_config: pb.EnvConfig = params.environment_config or pb.EnvConfig()
         config = env_config.trial
         roles = [actor.actor_class for actor in params.actors]
-        recorder = TrialRecorder(session.trial_id, self.core.task.spec, config)
+        recorder = TrialRecorder(session.trial_id, self.core.task.spec, config, self.core.trained_roles)
+        termination = None  # the orchestrator's reason, if it hard-ended the trial
         try:
             async for sample in session.all_samples():
+                termination = termination_reason(sample.events) or termination
                 received = sample.get_observation(0)
                 actions = {}
                 for index, role in enumerate(roles):
@@ -56,7 +60,14 @@ class TrainerService:
                 recorder.add(received.observation if received is not None else None, actions)
             record = recorder.finish()
         except (RecordError, CodecError) as error:
-            await self.core.fail(f"trial {session.trial_id}: {error}")
+            if termination is None:
+                await self.core.fail(f"trial {session.trial_id}: {error}")
+                return
+            record = None  # samples cut short by the hard end
+        if termination is not None and (record is None or record.outcome is None):
+            mode = codec.PB_TO_MODE.get(config.mode, "train")
+            lost = LostTrial(session.trial_id, mode, config.episode, config.trial_index, termination)
+            await self.core.lost(lost, recorder.samples)
             return
         await self.core.record(record)
 

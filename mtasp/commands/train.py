@@ -1,8 +1,9 @@
 """``mtasp train``: a training run on the embedded Cogment stack (or on services given by endpoint).
 
 The run folder gets ``config.yaml`` first, then, as the run goes: ``metrics.csv``,
-``eval.csv``, ``tensorboard/``, ``goals.jsonl``, ``logs/``; at the end ``checkpoint/``
-(safetensors weights), ``plot.png``, ``trainer_stats.json`` and ``launcher_stats.json``.
+``eval.csv``, ``tensorboard/``, ``goals.jsonl``, ``logs/``, ``checkpoint/`` (after every episode,
+what ``--resume`` continues from: docs/crash-safety.md); at the end ``plot.png``,
+``trainer_stats.json`` and ``launcher_stats.json``.
 """
 
 from __future__ import annotations
@@ -18,13 +19,15 @@ from pathlib import Path
 
 import yaml
 
+from mtasp.atomic import atomic_write
 from mtasp.commands.common import add_config_arguments, config_from_args
-from mtasp.config.base import to_dict
+from mtasp.config.base import from_dict, read_file, to_dict
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.metrics import read_table
-from mtasp.services.model_registry.storage import atomic_write
-from mtasp.stack import Stack
+from mtasp.resume import plan_resume
+from mtasp.stack import Stack, die_with_parent
+from mtasp.supervisor import SERVICE_LOST, supervise
 
 ENDPOINT_FLAGS = ("orchestrator", "model_registry", "environment", "actors", "datalog")
 LAUNCHER_GRACE_S = 30.0
@@ -32,7 +35,14 @@ LAUNCHER_GRACE_S = 30.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
-    parser.add_argument("--run-dir", required=True, type=Path, help="the run folder to write")
+    parser.add_argument("--run-dir", type=Path, help="the run folder to write (required, except with "
+                        "--from-goals: default FROM-offline)")
+    parser.add_argument("--from-goals", type=Path, metavar="RUN_DIR",
+                        help="train a fresh student, with no teachers, on the goal dataset of that earlier "
+                             "run (docs/interns.md); its config is the default")
+    parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                        help="continue a killed run from its checkpoint, with its own config "
+                             "(docs/crash-safety.md)")
     parser.add_argument("--run-id", help="the run's id (default: a new one); must match a remote trainer's")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -43,27 +53,78 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.resume is not None:
+        run_dir, config, run_id = prepare_resume(args)
+        return execute(run_dir, config, run_id, progress=not args.no_progress, resume=True)
     endpoint_sets = [f"services.{name}={url}" for name in ENDPOINT_FLAGS if (url := getattr(args, name))]
-    config = config_from_args(args, endpoint_sets)
-    if config.curriculum.mode != "teachers":
+    if args.from_goals is not None:
+        from mtasp.intern.offline import default_run_dir, offline_run_config
+
+        overrides = [*args.overrides, *endpoint_sets]
+        config = offline_run_config(args.from_goals, args.preset, args.config, overrides)
+        args.run_dir = args.run_dir or default_run_dir(args.from_goals)
+    else:
+        config = config_from_args(args, endpoint_sets)
+    if args.run_dir is None:
+        raise UserError("--run-dir is required (the run folder to write)")
+    if config.curriculum.mode != "teachers" and not config.replay.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
                         "no-curriculum baseline in-process (mtasp.algorithm, --baseline no_curriculum)")
     run_id = args.run_id or new_run_id()
     prepare_run_dir(args.run_dir, args.overwrite)
     write_run_files(args.run_dir, config, run_id)
-    stack = Stack(config, args.run_dir, run_id)
+    return execute(args.run_dir, config, run_id, progress=not args.no_progress)
+
+
+def execute(run_dir: Path, config: RunConfig, run_id: str, progress: bool, resume: bool = False) -> int:
+    """Start the services, run the launcher under supervision, stop the services, report."""
+    stack = Stack(config, run_dir, run_id, resume=resume)
     started = time.perf_counter()
     code = 1
     try:
         urls = stack.start()
-        code = run_launcher(args.run_dir, run_id, urls, progress=not args.no_progress)
+        code = run_launcher(stack, run_dir, run_id, urls, progress=progress)
     except KeyboardInterrupt:
         code = 130
     finally:
         exits = stack.stop()
     failed = {name: status for name, status in exits.items() if status not in (0, -15)}
-    report(args.run_dir, code, time.perf_counter() - started, failed)
+    report(run_dir, code, time.perf_counter() - started, failed)
     return code
+
+
+def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
+    """The killed run's folder, config and id, checked against its checkpoint (nothing changed on error)."""
+    flags = [("--preset", args.preset), ("--config", args.config), ("--set", args.overrides),
+             ("--run-dir", args.run_dir), ("--run-id", args.run_id), ("--from-goals", args.from_goals),
+             ("--overwrite", args.overwrite)]
+    flags += [(f"--{name.replace('_', '-')}", getattr(args, name)) for name in ENDPOINT_FLAGS]
+    given = [flag for flag, value in flags if value]
+    if given:
+        raise UserError(f"--resume continues a run with its own config.yaml and services; "
+                        f"drop {', '.join(given)}")
+    run_dir = args.resume
+    for name in ("config.yaml", "run.json"):
+        if not (run_dir / name).is_file():
+            raise UserError(f"{run_dir / name} is missing: {run_dir} is not a run folder of mtasp train")
+    config = from_dict(RunConfig, read_file(run_dir / "config.yaml"))
+    try:
+        info = json.loads((run_dir / "run.json").read_text())
+        run_id = str(info["run_id"])
+    except (ValueError, KeyError, TypeError) as error:
+        raise UserError(f"{run_dir / 'run.json'} is damaged ({error}); nothing was changed") from None
+    point = plan_resume(run_dir, config.task)
+    episodes = config.curriculum.episodes
+    final = [row for row in read_table(run_dir, "eval") if int(float(row["episode"])) >= episodes]
+    if point.episode >= episodes and final:
+        raise UserError(f"{run_dir} has finished ({episodes} episodes and the final evaluation): "
+                        "nothing to resume")
+    info.setdefault("resumed", []).append({"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "command": sys.argv,
+                                           "from_episode": point.episode})
+    atomic_write(run_dir / "run.json", (json.dumps(info, indent=2) + "\n").encode())
+    print(f"mtasp train: resuming {run_dir} after episode {point.episode} of {episodes} "
+          f"({len(point.goals)} goals kept)", file=sys.stderr)
+    return run_dir, config, run_id
 
 
 def new_run_id() -> str:
@@ -87,15 +148,15 @@ def write_run_files(run_dir: Path, config: RunConfig, run_id: str) -> None:
     atomic_write(run_dir / "run.json", (json.dumps(info, indent=2) + "\n").encode())
 
 
-def run_launcher(run_dir: Path, run_id: str, urls: dict[str, str], progress: bool) -> int:
-    """Run the launcher in the foreground; on Ctrl-C let it terminate its trials (bounded)."""
+def run_launcher(stack: Stack, run_dir: Path, run_id: str, urls: dict[str, str], progress: bool) -> int:
+    """Run the launcher in the foreground, under supervision; on Ctrl-C let it terminate its trials."""
     argv = [sys.executable, "-m", "orchestrator", "--run-dir", str(run_dir), "--run-id", run_id,
             *[arg for name in ENDPOINT_FLAGS for arg in (f"--{name.replace('_', '-')}", urls[name])]]
     if not progress:
         argv.append("--no-progress")
-    launcher = subprocess.Popen(argv)
+    launcher = subprocess.Popen(argv, preexec_fn=die_with_parent)
     try:
-        return launcher.wait()
+        return supervise(stack, launcher, run_dir)
     except KeyboardInterrupt:
         # The launcher got the same SIGINT (same process group): give it time to clean up.
         try:
@@ -109,7 +170,7 @@ def run_launcher(run_dir: Path, run_id: str, urls: dict[str, str], progress: boo
 def report(run_dir: Path, code: int, wall_s: float, failed: dict[str, int]) -> None:
     evals = [row for row in read_table(run_dir, "eval") if row.get("success_rate", "") != ""]
     last = f"; success rate on random goals {float(evals[-1]['success_rate']):.2f}" if evals else ""
-    status = {0: "finished", 130: "interrupted"}.get(code, "failed")
+    status = {0: "finished", 130: "interrupted", SERVICE_LOST: "stopped"}.get(code, "failed")
     print(f"mtasp train: {status} in {wall_s:.0f} s{last}; results in {run_dir}/", file=sys.stderr)
     for name, status_code in failed.items():
         print(f"mtasp train: warning: the {name} service exited with status {status_code} "

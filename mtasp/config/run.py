@@ -40,15 +40,27 @@ class LauncherConfig(ConfigBase):
     """Cogment's ``max_inactivity``: the orchestrator ends a trial silent for this long."""
     connect_timeout_s: float = 10.0
     """How long the launcher waits for each service to answer before it gives up on the run."""
+    trial_retries: int = 5
+    """How many times a lost trial (hard-ended because a service went away) is started again
+    before the run stops; 0: the first lost trial stops it (docs/crash-safety.md)."""
+    retry_backoff_s: float = 1.0
+    """The wait before the first retry of a trial; it doubles with each retry (at most 30 s)."""
+    intern_join_timeout_s: float = 2.0
+    """While a live intern holds a lease (``mtasp intern``), training trials carry an optional
+    client slot for it; a trial waits at most this long for it to join (docs/interns.md)."""
 
     def validate(self) -> None:
         if self.trials_in_flight < 1:
             self.fail("trials_in_flight", f"must be >= 1, got {self.trials_in_flight}")
-        for name in ("trial_timeout_s", "publish_timeout_s", "connect_timeout_s"):
+        for name in ("trial_timeout_s", "publish_timeout_s", "connect_timeout_s", "intern_join_timeout_s"):
             if getattr(self, name) <= 0:
                 self.fail(name, f"must be > 0, got {getattr(self, name)}")
         if self.max_inactivity_s < 1:
             self.fail("max_inactivity_s", f"must be >= 1, got {self.max_inactivity_s}")
+        if self.trial_retries < 0:
+            self.fail("trial_retries", f"must be >= 0, got {self.trial_retries}")
+        if self.retry_backoff_s < 0:
+            self.fail("retry_backoff_s", f"must be >= 0, got {self.retry_backoff_s}")
 
 
 @dataclass(frozen=True)
@@ -73,6 +85,9 @@ class ServicesConfig(ConfigBase):
     """How long a service started here may take to accept connections."""
     stop_timeout_s: float = 60.0
     """How long a service may take to stop cleanly (the trainer writes its results) before it is killed."""
+    restarts: int = 3
+    """How many times ``mtasp train`` restarts a dead environment or actor service it started
+    (same port; the launcher retries the trials it took down); 0: a dead service stops the run."""
 
     def validate(self) -> None:
         for name in SERVICE_NAMES:
@@ -85,6 +100,37 @@ class ServicesConfig(ConfigBase):
         for name in ("startup_timeout_s", "stop_timeout_s"):
             if getattr(self, name) <= 0:
                 self.fail(name, f"must be > 0, got {getattr(self, name)}")
+        if self.restarts < 0:
+            self.fail("restarts", f"must be >= 0, got {self.restarts}")
+
+
+@dataclass(frozen=True)
+class ReplayConfig(ConfigBase):
+    """An offline run (``mtasp train --from-goals RUN``): recorded goals instead of teachers."""
+
+    goals: str = ""
+    """A goal dataset (``goals.jsonl``) whose s0 and valid goals the training trials replay, in the
+    recorded episode order, for a fresh student with no teachers; empty: teachers set the goals."""
+
+
+@dataclass(frozen=True)
+class CheckpointConfig(ConfigBase):
+    """What the trainer saves to resume a killed run (``mtasp train --resume RUN``; docs/crash-safety.md)."""
+
+    every: int = 1
+    """Checkpoint after every this many episodes (and after the last one)."""
+    replay_last: int = 100_000
+    """The newest transitions of each replay buffer that a checkpoint keeps; a resume is exact
+    (bit for bit the uninterrupted run) while no buffer holds more."""
+    store_versions: bool = True
+    """Store every published weights version in the registry's archive (``RUN/registry``), so a
+    restarted registry still has them; off: they live in its memory only."""
+
+    def validate(self) -> None:
+        if self.every < 1:
+            self.fail("every", f"must be >= 1, got {self.every}")
+        if self.replay_last < 0:
+            self.fail("replay_last", f"must be >= 0, got {self.replay_last}")
 
 
 @dataclass(frozen=True)
@@ -95,6 +141,10 @@ class RunConfig(MTASPConfig):
     """How Algorithm 1 runs as trials."""
     services: ServicesConfig = field(default_factory=ServicesConfig)
     """Where the services are."""
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    """What the trainer saves to resume a killed run, and how often."""
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    """Offline runs: the goal dataset to replay (docs/interns.md)."""
 
     def algorithm(self) -> MTASPConfig:
         """The algorithm part alone (what the learner and the in-process loop take)."""

@@ -136,7 +136,7 @@ class MTASPLearner:
         for name, count in plan.items():
             agent, totals = self.agents[name], defaultdict(list)
             for _ in range(count):
-                batch = self._batch(agent)
+                batch = self.minibatch(agent)
                 if batch is None:
                     break
                 bc_weight = c.bc_weight if agent.role == "student" else 0.0
@@ -148,7 +148,7 @@ class MTASPLearner:
                 metrics.update({f"{name}/{key}": float(np.mean(v)) for key, v in totals.items()})
         return metrics
 
-    def _batch(self, agent: Agent) -> TensorBatch | None:
+    def minibatch(self, agent: Agent) -> TensorBatch | None:
         """The next minibatch of ``agent`` (None until its buffer holds one)."""
         size = self.config.td3.batch_size
         if len(agent.buffer) < size:

@@ -122,9 +122,11 @@ def test_mtasp_eval_scores_the_saved_weights_like_the_runs_final_evaluation(fini
 
 @pytest.mark.slow
 def test_a_dead_environment_stops_the_run_with_a_clear_error(tmp_path: Path):
+    # With no restarts allowed (services.restarts=0); tests/distributed/test_crash_safety.py has the restarts.
     run_dir = tmp_path / "run"
     argv = [sys.executable, "-m", "mtasp", "train", *QUICK, "--set", "curriculum.episodes=200",
-            "--set", "launcher.trial_timeout_s=60", "--run-dir", str(run_dir), "--no-progress"]
+            "--set", "launcher.trial_timeout_s=60", "--set", "services.restarts=0",
+            "--run-dir", str(run_dir), "--no-progress"]
     process = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_until(lambda: (run_dir / "metrics.csv").exists() or process.poll() is not None, 120,
@@ -138,8 +140,9 @@ def test_a_dead_environment_stops_the_run_with_a_clear_error(tmp_path: Path):
         if process.poll() is None:
             process.kill()
             process.communicate()
-    assert process.returncode == 2, stderr
+    assert process.returncode == 3, stderr
     error = [line for line in stderr.splitlines() if "error:" in line]
-    assert error and "trial" in error[0] and "Traceback" not in stderr, stderr
+    assert error and "the environment service died" in error[0] and "Traceback" not in stderr, stderr
+    assert f"mtasp train --resume {run_dir}" in error[0]
     assert time.monotonic() - started < 90
-    assert "failed" in stderr.splitlines()[-1] or "failed" in stderr
+    assert "stopped" in stderr.splitlines()[-1] or "stopped" in stderr

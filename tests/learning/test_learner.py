@@ -53,6 +53,25 @@ def test_a_valid_goal_stores_teacher_student_and_demonstration_transitions() -> 
     np.testing.assert_allclose(demos["goal"], np.repeat(rollout.goal[None], len(demos["goal"]), 0))
 
 
+@pytest.mark.parametrize(("hindsight", "extra"), [("final", 1), ("future", 4)])
+def test_hindsight_adds_relabelled_copies_of_the_attempt(hindsight: str, extra: int) -> None:
+    task = ToyTask()
+    config = tiny_config("toy-point", f"buffer.hindsight={hindsight}", "buffer.hindsight_goals=4")
+    learner = _learner(config, task)
+    # the student stands still: a failed attempt of student_steps steps
+    rollout = collect_rollout(task, Scripted((0.5, 0.0)), Scripted((0.0, 0.0)), config.curriculum,
+                              seed=3, rng=np.random.default_rng(0), explore_sigma=0.0)
+    assert rollout.goal_valid and not rollout.student_success
+    learner.observe(rollout)
+    steps = rollout.student.steps
+    stored = learner.agents["student"].buffer.contents()
+    if hindsight == "final":  # relabelled with where it stood: reached at once, cut after one step
+        assert len(stored["reward"]) == steps + 1 and stored["reward"][-1] == 1.0
+    else:
+        assert len(stored["reward"]) == steps + steps * extra
+        assert stored["reward"][steps:].all()  # standing still, every later goal is reached
+
+
 def test_an_invalid_goal_costs_the_teacher_gamma_and_the_student_does_not_attempt_it() -> None:
     task, config = ToyTask(), tiny_config("toy-point", "curriculum.teacher_steps=20")
     learner = _learner(config, task)

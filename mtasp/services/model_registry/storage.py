@@ -28,13 +28,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mtasp.atomic import TEMP_SUFFIX as _TEMP_SUFFIX
+from mtasp.atomic import atomic_write
+from mtasp.atomic import fsync_dir as _fsync_dir
 from mtasp.services.model_registry.validation import is_valid_model_id
 
 log = logging.getLogger(__name__)
 
 ARCHIVE_FORMAT = 1
 MODEL_INFO_FILENAME = "model.json"
-_TEMP_SUFFIX = ".tmp"
 _TRASH_PREFIX = ".trash-"
 
 
@@ -75,35 +77,6 @@ class ArchiveError(Exception):
 def compute_data_hash(data: bytes) -> str:
     """The registry's hash of version data: standard base64 of its SHA-256 digest."""
     return base64.b64encode(hashlib.sha256(data).digest()).decode("ascii")
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path: Path, data: bytes, durable: bool = True) -> None:
-    """Replace ``path`` with ``data`` so that readers see the old or the new file, never a part.
-
-    With ``durable`` the data and the rename are fsynced, so they also survive a power loss;
-    without it they survive a crash of this process (the page cache outlives it) only.
-    """
-    temp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}{_TEMP_SUFFIX}")
-    try:
-        with open(temp, "wb") as file:
-            file.write(data)
-            if durable:
-                file.flush()
-                os.fsync(file.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
-    if durable:
-        _fsync_dir(path.parent)
 
 
 def _dump_json(document: dict[str, Any]) -> bytes:
