@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import sys
 
 import cogment
 import torch
 
 from actors.service import ActorService
-from mtasp.cogment_sdk import configure_logging, make_context, serve_registered
+from mtasp.cogment_sdk import configure_logging, make_context, run_service, serve_service
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -28,12 +27,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 async def serve(args: argparse.Namespace) -> None:
     context = make_context("mtasp-actors")
     registry = await context.get_model_registry_v2(cogment.Endpoint(args.model_registry))
-    service = ActorService(registry, args.workers, args.wait_timeout)
-    service.register(context)
-    try:
-        await serve_registered(context, args.port)
-    finally:
-        service.close()
+    await serve_service(context, ActorService(registry, args.workers, args.wait_timeout), args.port)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,12 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.log_level)
     # Batch-of-one inference: intra-op threads only contend with the other trials' threads.
     torch.set_num_threads(1)
-    try:
-        asyncio.run(serve(args))
-    except OSError as error:
-        print(f"actors: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+    return run_service("actors", serve(args))
 
 
 if __name__ == "__main__":

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import sys
 
 from environment.service import EnvironmentService
-from mtasp.cogment_sdk import configure_logging, make_context, serve_registered
+from mtasp.cogment_sdk import configure_logging, make_context, run_service, serve_service
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -20,24 +19,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 async def serve(args: argparse.Namespace) -> None:
-    context = make_context("mtasp-environment")
-    service = EnvironmentService(args.workers)
-    service.register(context)
-    try:
-        await serve_registered(context, args.port)
-    finally:
-        service.close()
+    await serve_service(make_context("mtasp-environment"), EnvironmentService(args.workers), args.port)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     configure_logging(args.log_level)
-    try:
-        asyncio.run(serve(args))
-    except OSError as error:
-        print(f"environment: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+    return run_service("environment", serve(args))
 
 
 if __name__ == "__main__":

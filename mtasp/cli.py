@@ -24,19 +24,29 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# The words of the command line being parsed: only the modules of the subcommands named
+# there are imported, so `mtasp services orchestrator` does not pay for torch.
+_words: frozenset[str] = frozenset()
+
+
 def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str, str]],
                     dest: str, run_key: str) -> None:
     """Add one subcommand per ``table`` entry (name -> (module, help)); each module exposes
     ``add_arguments(parser)`` and ``run(args)``, stored in ``args.<run_key>``."""
     subparsers = parser.add_subparsers(dest=dest, required=True, metavar=dest.upper())
     for name, (module_name, help_text) in table.items():
-        module = importlib.import_module(module_name)
         subparser = subparsers.add_parser(name, help=help_text, description=help_text)
+        if name not in _words:
+            continue  # not the chosen subcommand: its help line is all that is needed
+        module = importlib.import_module(module_name)
         module.add_arguments(subparser)
         subparser.set_defaults(**{run_key: module.run})
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser for ``argv`` (default ``sys.argv[1:]``); subcommands not named in it are stubs."""
+    global _words
+    _words = frozenset(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(
         prog="mtasp", description="MT-ASP: Multi-Teacher Asymmetric Self-Play, trained on Cogment.")
     add_subcommands(parser, COMMANDS, dest="command", run_key="_run")
@@ -44,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except UserError as error:

@@ -3,8 +3,11 @@
 * :func:`serve_registered` runs ``context.serve_all_registered`` bound to
   :func:`mtasp.services.serving.bind_host` (loopback by default). SDK 2.10 binds
   ``[::]`` unconditionally; its server factory is swapped for one that honours the host.
-* :func:`run_service` runs such a service until SIGINT/SIGTERM, then calls ``on_stop``
-  (e.g. the trainer writing its results) before the server goes down.
+  It serves until SIGINT/SIGTERM, then calls ``on_stop`` (e.g. the trainer writing its
+  results) before the server goes down.
+* :func:`serve_service` registers a service object on a context, serves it, and closes it;
+  :func:`run_service` is a service's ``main``: it runs that to its end and reports an
+  ``OSError`` (a port taken) in one line, exit status 2.
 * :class:`Offload` runs blocking work (simulator steps, torch inference) on a thread pool,
   so that one trial's computation never stalls the event loop that serves the others.
 """
@@ -79,6 +82,25 @@ async def serve_registered(context: cogment.Context, port: int,
             await context._grpc_server.stop(2.0)
         serving.cancel()
         await asyncio.gather(serving, stop, return_exceptions=True)
+
+
+async def serve_service(context: cogment.Context, service: Any, port: int) -> None:
+    """``service.register(context)``, serve it with :func:`serve_registered`, then ``service.close()``."""
+    service.register(context)
+    try:
+        await serve_registered(context, port)
+    finally:
+        service.close()
+
+
+def run_service(name: str, serving: Awaitable[None]) -> int:
+    """Run the coroutine ``serving`` to its end; the exit status: 0, or 2 after an ``OSError``."""
+    try:
+        asyncio.run(serving)
+    except OSError as error:
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return 2
+    return 0
 
 
 class Offload:

@@ -64,6 +64,19 @@ def free_port(host: str = "127.0.0.1") -> int:
         return sock.getsockname()[1]
 
 
+def terminate(process: subprocess.Popen, timeout_s: float) -> int:
+    """SIGTERM ``process`` if it runs, then SIGKILL if it does not exit within ``timeout_s``;
+    its exit status."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(10)
+    return process.returncode
+
+
 @dataclass
 class ServiceProcess:
     name: str
@@ -81,14 +94,7 @@ class ServiceProcess:
         return "\n".join(text[-lines:]) or "(empty log)"
 
     def stop(self, timeout_s: float) -> int:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(10)
-        return self.process.returncode
+        return terminate(self.process, timeout_s)
 
 
 class Stack:

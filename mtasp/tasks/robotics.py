@@ -26,6 +26,8 @@ MuJoCo and Gymnasium-Robotics are imported only when a task is built, so specs
 
 from __future__ import annotations
 
+import contextlib
+import io
 import struct
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -163,7 +165,11 @@ def decode_snapshot(data: bytes, task: str, state_size: int,
 def _make_env(gym_id: str, env_kwargs: Mapping[str, Any]) -> Any:
     """The raw (unwrapped) env: no TimeLimit, the horizon is the caller's business."""
     import gymnasium as gym
-    import gymnasium_robotics
+
+    # Its import prints a notice about the Adroit hand envs' rewards to stderr (in every
+    # service log); it does not concern the Fetch envs.
+    with contextlib.redirect_stderr(io.StringIO()):
+        import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
     return gym.make(gym_id, disable_env_checker=True, **env_kwargs).unwrapped

@@ -7,7 +7,6 @@ training service) uses these, so every wait is bounded and every process is reap
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -15,16 +14,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from mtasp.stack import free_port as free_port  # re-exported: the tests take it from here
+from mtasp.stack import terminate
+
 REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = REPO / ".venv" / "bin"
 POLL_S = 0.02
-
-
-def free_port() -> int:
-    """A TCP port that was free on 127.0.0.1 a moment ago (the OS picks it)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def wait_until(condition: Callable[[], object], timeout: float, what: str) -> object:
@@ -50,11 +45,14 @@ def port_open(port: int, host: str = "127.0.0.1") -> bool:
 class ServiceProcess:
     """A subprocess whose output goes to a log file (read it when a test fails)."""
 
-    def __init__(self, name: str, argv: list[str], log_dir: Path, env: dict[str, str] | None = None) -> None:
+    def __init__(self, name: str, argv: list[str], log_dir: Path,
+                 env: dict[str, str | None] | None = None) -> None:
+        """``env`` is added to this process's environment; a ``None`` value unsets the variable."""
         self.name = name
         self.argv = argv
         self.log_path = Path(log_dir) / f"{name}.log"
-        full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        merged = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        full_env = {key: value for key, value in merged.items() if value is not None}
         self._log = self.log_path.open("w")
         self.process = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, env=full_env,
                                         cwd=REPO, start_new_session=True)
@@ -67,17 +65,18 @@ class ServiceProcess:
         return self.process.poll() is None
 
     def log_text(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors="replace")
 
-    def wait_ready(self, condition: Callable[[], object], timeout: float = 60.0) -> None:
-        """Wait for ``condition``, failing early (with the log) if the process dies."""
+    def wait_ready(self, condition: Callable[[], object], timeout: float = 60.0) -> object:
+        """Wait for ``condition`` (and return its value), failing early (with the log) if the process dies."""
         def ready() -> object:
             if not self.alive():
                 raise RuntimeError(f"{self.name} exited with {self.process.returncode}:\n{self.log_text()}")
             return condition()
         try:
-            wait_until(ready, timeout, f"{self.name} to be ready")
+            return wait_until(ready, timeout, f"{self.name} to be ready")
         except TimeoutError as error:
             raise TimeoutError(f"{error}\n--- {self.name} log ---\n{self.log_text()}") from None
 
@@ -96,15 +95,9 @@ class ServiceProcess:
 
     def stop(self, timeout: float = 10.0) -> int | None:
         """SIGTERM, then SIGKILL if it does not exit within ``timeout``."""
-        if self.alive():
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait(10)
+        code = terminate(self.process, timeout)
         self._log.close()
-        return self.process.returncode
+        return code
 
 
 def python_script(path: Path | str, *args: str) -> list[str]:

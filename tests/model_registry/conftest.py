@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from registry_helpers import RegistryProcess, start_registry
+
+from tests.model_registry.registry_helpers import RegistryProcess, start_registry
 
 
 @pytest.fixture
@@ -22,9 +23,7 @@ def registry_factory(tmp_path: Path) -> Iterator[Callable[..., RegistryProcess]]
 
     yield factory
     for registry in started:
-        if registry.process.poll() is None:
-            registry.process.kill()
-            registry.process.wait()
+        registry.release()
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +31,9 @@ def shared_registry(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Regist
     """One registry for a whole test module; tests use distinct model ids."""
     registry = start_registry(tmp_path_factory.mktemp("shared") / "archive")
     yield registry
-    code = registry.stop()
-    assert code == 0, f"the model registry exited with {code}:\n{registry.log}"
-    assert "Traceback" not in registry.log, registry.log
+    try:
+        code = registry.stop()
+        assert code == 0, f"the model registry exited with {code}:\n{registry.log}"
+        assert "Traceback" not in registry.log, registry.log
+    finally:
+        registry.release()

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import cogment.api.model_registry_pb2 as registry_api
 import grpc
-from registry_helpers import (
+
+from tests.model_registry.registry_helpers import (
     REGISTRY_COMMAND,
     STOP_TIMEOUT_S,
     RegistryProcess,

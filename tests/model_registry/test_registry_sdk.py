@@ -14,7 +14,8 @@ import cogment.api.common_pb2 as common_api
 import cogment.api.model_registry_pb2 as registry_api
 import grpc
 import pytest
-from registry_helpers import RegistryProcess, raw_stub, run_async, sdk_registry
+
+from tests.model_registry.registry_helpers import RegistryProcess, raw_stub, run_async, sdk_registry
 
 WATCH_TIMEOUT_S = 20.0
 

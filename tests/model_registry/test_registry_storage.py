@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 import pytest
-from registry_helpers import run_async
 
 from mtasp.services.model_registry.registry import (
     DamagedArchiveError,
@@ -24,6 +23,7 @@ from mtasp.services.model_registry.storage import (
     compute_data_hash,
 )
 from mtasp.services.model_registry.validation import InvalidModelIdError, validate_model_id
+from tests.model_registry.registry_helpers import run_async
 
 
 @pytest.mark.parametrize("model_id", ["a", "Policy_2", "teacher-0.v3", "9lives", "x" * 128])

@@ -136,12 +136,15 @@ async def wait_state(controller: cogment.Controller, trial_id: str, state: cogme
 
 
 async def run_trial(controller: cogment.Controller, params: common_pb2.TrialParams, trial_id: str,
-                    timeout: float = TRIAL_TIMEOUT_S) -> str:
-    """Start a trial and wait until it has ENDED."""
+                    timeout: float = TRIAL_TIMEOUT_S,
+                    while_running: Callable[[], Awaitable[Any]] | None = None) -> str:
+    """Start a trial, await ``while_running()`` (if given) once started, and wait until it has ENDED."""
     watching = asyncio.create_task(wait_state(controller, trial_id, cogment.TrialState.ENDED, timeout))
     await asyncio.sleep(0)  # let the watch stream open before the trial can end
     started = await controller.start_trial(trial_id_requested=trial_id, trial_params=sdk_params(params))
     assert started == trial_id
+    if while_running is not None:
+        await while_running()
     await watching
     return started
 
@@ -179,3 +182,9 @@ def wait_for_record(app: SdkApp, trial_id: str, name: str, predicate: Callable[[
                 return json.loads(line)
         return None
     return lambda: wait_until(found, timeout, f"a matching record of {name} in trial {trial_id}")
+
+
+async def wait_for_tick(app: SdkApp, trial_id: str, name: str, tick: int, timeout: float = 15.0) -> dict:
+    """Wait (in a thread) until ``name`` has recorded something at ``tick`` of ``trial_id``."""
+    return await asyncio.to_thread(wait_for_record(app, trial_id, name, lambda r: r.get("tick") == tick,
+                                                   timeout))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
-
 import cogment
 import pytest
 
@@ -16,11 +14,9 @@ from tests.orchestrator.support import (
     records,
     run_trial,
     samples,
-    sdk_params,
     start_sdk_app,
     trial_params,
-    wait_for_record,
-    wait_state,
+    wait_for_tick,
 )
 
 
@@ -73,12 +69,10 @@ def test_actor_process_killed(orchestrator, app, logs, optional):
     params = trial_params(app.endpoint, actors, datalog=app.endpoint, max_steps=5)
 
     async def scenario(controller, _):
-        watch = asyncio.create_task(wait_state(controller, trial_id, cogment.TrialState.ENDED))
-        await asyncio.sleep(0)
-        await controller.start_trial(trial_id_requested=trial_id, trial_params=sdk_params(params))
-        await asyncio.to_thread(wait_for_record(victim_app, trial_id, "victim", lambda r: r.get("tick") == 2))
-        victim_app.process.kill()
-        await watch
+        async def kill_victim() -> None:
+            await wait_for_tick(victim_app, trial_id, "victim", 2)
+            victim_app.process.kill()
+        await run_trial(controller, params, trial_id, while_running=kill_victim)
     try:
         control(orchestrator, scenario)
     finally:
@@ -142,12 +136,11 @@ def test_client_actor_joins_by_class(orchestrator, app):
 
     async def scenario(controller, context):
         context.register_actor(client, "client-impl", ["teacher"])
-        watch = asyncio.create_task(wait_state(controller, "client-join", cogment.TrialState.ENDED))
-        await asyncio.sleep(0)
-        await controller.start_trial(trial_id_requested="client-join", trial_params=sdk_params(params))
         endpoint = cogment.Endpoint(orchestrator.endpoint)
-        await context.join_trial("client-join", endpoint, actor_class="teacher")
-        await watch
+
+        async def join() -> None:
+            await context.join_trial("client-join", endpoint, actor_class="teacher")
+        await run_trial(controller, params, "client-join", while_running=join)
     control(orchestrator, scenario)
 
     assert seen == [("ACTIVE", t) for t in range(4)] + [("ENDING", 4), ("FINAL", None)]

@@ -23,7 +23,7 @@ from tests.orchestrator.support import (
     sdk_params,
     start_orchestrator,
     trial_params,
-    wait_for_record,
+    wait_for_tick,
     wait_state,
 )
 
@@ -37,7 +37,7 @@ def test_signal_hard_ends_running_trials_and_writes_T(logs, app, sig):
 
     async def scenario(controller, _):
         await controller.start_trial(trial_id_requested=trial_id, trial_params=sdk_params(params))
-        await asyncio.to_thread(wait_for_record(app, trial_id, "a", lambda r: r.get("tick") == 1))
+        await wait_for_tick(app, trial_id, "a", 1)
     control(orchestrator, scenario)
     orchestrator.process.signal(sig)
     assert orchestrator.process.wait_exit(20) == 0

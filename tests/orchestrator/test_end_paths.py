@@ -2,19 +2,7 @@
 
 from __future__ import annotations
 
-import asyncio
-
-from tests.orchestrator.support import (
-    actor,
-    control,
-    events,
-    run_trial,
-    samples,
-    sdk_params,
-    trial_params,
-    wait_for_record,
-    wait_state,
-)
+from tests.orchestrator.support import actor, control, events, run_trial, samples, trial_params, wait_for_tick
 
 
 def test_max_steps_tick_arithmetic(orchestrator, app):
@@ -46,14 +34,10 @@ def test_soft_terminate_ends_after_the_next_round(orchestrator, app):
     params = trial_params(app.endpoint, [actor("bob", endpoint=app.endpoint)], datalog=app.endpoint)
 
     async def scenario(controller, _):
-        import cogment
-
-        watch = asyncio.create_task(wait_state(controller, "soft", cogment.TrialState.ENDED))
-        await asyncio.sleep(0)
-        await controller.start_trial(trial_id_requested="soft", trial_params=sdk_params(params))
-        await asyncio.to_thread(wait_for_record(app, "soft", "env", lambda r: r.get("tick") == 2))
-        await controller.terminate_trial(["soft"], hard=False)
-        await watch
+        async def terminate() -> None:
+            await wait_for_tick(app, "soft", "env", 2)
+            await controller.terminate_trial(["soft"], hard=False)
+        await run_trial(controller, params, "soft", while_running=terminate)
     control(orchestrator, scenario)
 
     env = events(app, "soft", "env")
@@ -92,14 +76,10 @@ def test_hard_terminate_ends_without_final_event(orchestrator, app):
                           datalog=app.endpoint)
 
     async def scenario(controller, _):
-        import cogment
-
-        watch = asyncio.create_task(wait_state(controller, "hard", cogment.TrialState.ENDED))
-        await asyncio.sleep(0)
-        await controller.start_trial(trial_id_requested="hard", trial_params=sdk_params(params))
-        await asyncio.to_thread(wait_for_record(app, "hard", "dan", lambda r: r.get("tick") == 1))
-        await controller.terminate_trial(["hard"], hard=True)
-        await watch
+        async def terminate() -> None:
+            await wait_for_tick(app, "hard", "dan", 1)
+            await controller.terminate_trial(["hard"], hard=True)
+        await run_trial(controller, params, "hard", while_running=terminate)
         [info] = await controller.get_trial_info(["hard"])
         return info
     info = control(orchestrator, scenario)

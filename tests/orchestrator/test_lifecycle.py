@@ -18,7 +18,7 @@ from tests.orchestrator.support import (
     samples,
     sdk_params,
     trial_params,
-    wait_for_record,
+    wait_for_tick,
     wait_state,
 )
 
@@ -66,7 +66,7 @@ def test_duplicate_id_gets_an_empty_id_and_trial_info(orchestrator, app):
         first = await controller.start_trial(trial_id_requested="dup", trial_params=sdk_params(params))
         second = await controller.start_trial(trial_id_requested="dup", trial_params=sdk_params(params))
         actors = await controller.get_actors("dup")
-        await asyncio.to_thread(wait_for_record(app, "dup", "a", lambda r: r.get("tick") == 0))
+        await wait_for_tick(app, "dup", "a", 0)
         [info] = await controller.get_trial_info(["dup"])
         everything = await controller.get_trial_info([])
         versions = await controller.get_remote_versions()

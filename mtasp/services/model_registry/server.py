@@ -13,9 +13,10 @@ import contextlib
 import hashlib
 import logging
 import signal
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import cogment.api.common_pb2 as common_api
 import cogment.api.model_registry_pb2 as registry_api
@@ -36,6 +37,7 @@ from mtasp.services.model_registry.storage import Archive, ModelInfo, VersionInf
 from mtasp.services.serving import add_port, bind_host
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 MIB = 1024 * 1024
 DEFAULT_SENT_VERSION_CHUNK_SIZE = 2 * MIB  # what the official registry and the SDK send
@@ -69,6 +71,12 @@ def _parse_handle(handle: str, name: str) -> int:
         raise InvalidRequestError(f"invalid {name} {handle!r}: leave it empty or pass back the one"
                                   " a reply gave")
     return int(handle)
+
+
+def _requested_page(requested: Iterable[T], start: int, count: int) -> list[T]:
+    """The requested items from ``start`` on: at most ``count`` of them, or all if ``count <= 0``."""
+    wanted = list(requested)[start:]
+    return wanted[:count] if count > 0 else wanted
 
 
 def _version_info_pb(info: VersionInfo) -> registry_api.ModelVersionInfo:
@@ -120,9 +128,7 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
         async with _status_on_error(context):
             offset = _parse_handle(request.model_handle, "model_handle")
             if request.model_ids:
-                wanted = list(request.model_ids)[offset:]
-                if request.models_count > 0:
-                    wanted = wanted[: request.models_count]
+                wanted = _requested_page(request.model_ids, offset, request.models_count)
                 infos = [self._registry.get_model(model_id) for model_id in wanted]
             else:
                 infos = self._registry.list_models(offset, request.models_count)
@@ -186,9 +192,7 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
             start = _parse_handle(request.version_handle, "version_handle")
             if request.version_numbers:
                 # The handle is an offset into the requested numbers.
-                wanted = list(request.version_numbers)[start:]
-                if request.versions_count > 0:
-                    wanted = wanted[: request.versions_count]
+                wanted = _requested_page(request.version_numbers, start, request.versions_count)
                 infos = [self._registry.version_info(request.model_id, number) for number in wanted]
                 next_handle = start + len(infos)
             else:

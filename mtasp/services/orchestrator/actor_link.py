@@ -12,24 +12,34 @@ import grpc
 from cogment.api import agent_pb2_grpc, common_pb2
 
 from mtasp.services.orchestrator.routing import aggregate_value
-from mtasp.services.orchestrator.streams import Outbox
+from mtasp.services.orchestrator.streams import (
+    END,
+    HEARTBEAT,
+    LAST,
+    LAST_ACK,
+    NORMAL,
+    Outbox,
+    addressed_message,
+    read_init_output,
+    rpc_reason,
+    send_end,
+)
 
 if TYPE_CHECKING:
     from mtasp.services.orchestrator.trial import Trial
 
 log = logging.getLogger("mtasp.orchestrator")
 
-NORMAL = common_pb2.NORMAL
-HEARTBEAT = common_pb2.HEARTBEAT
-LAST = common_pb2.LAST
-LAST_ACK = common_pb2.LAST_ACK
-END = common_pb2.END
 ActorInput = common_pb2.ActorRunTrialInput
 _LAST_MESSAGE = ActorInput(state=LAST)
 
 
 class ActorInitError(Exception):
     """The actor never answered its init data."""
+
+
+def _unexpected_before_init(data: common_pb2.ActorRunTrialOutput) -> str:
+    return f"Data [{data.WhichOneof('data')}] received before init data"
 
 
 class ActorLink:
@@ -91,11 +101,7 @@ class ActorLink:
     def send_message(self, message: common_pb2.Message, tick_id: int) -> None:
         if self.disengaged or self.outbox is None:
             return
-        out = ActorInput(state=NORMAL)
-        out.message.CopyFrom(message)
-        out.message.tick_id = tick_id
-        out.message.receiver_name = self.name
-        self.outbox.send(out)
+        self.outbox.send(addressed_message(ActorInput, message, tick_id, self.name))
 
     def end(self, details: str) -> None:
         """Queue END (with ``details``) and the half-close; ``closed()`` waits for them."""
@@ -104,11 +110,7 @@ class ActorLink:
         self.ended = True
         if self.outbox is None or self.outbox.broken:
             return
-        message = ActorInput(state=END)
-        if details:
-            message.details = details
-        self.outbox.send(message)
-        self.outbox.close()
+        send_end(self.outbox, ActorInput, details)
 
     async def closed(self) -> None:
         """Wait (boundedly) for END to be written, then release the stream."""
@@ -159,7 +161,7 @@ class ActorLink:
                     return "end of stream"
                 self.handle(data)
         except grpc.aio.AioRpcError as error:
-            return f"{error.code().name}: {error.details()}"
+            return rpc_reason(error)
         except ActorInitError as error:
             return str(error)
         return "disengaged"
@@ -187,10 +189,10 @@ class ServiceActorLink(ActorLink):
                              on_failure=self.stream_over)
         self.outbox.send(self.init_input())
         try:
-            await self._read_init(call)
+            await read_init_output(call.read, self.outbox, ActorInput, ActorInitError,
+                                   _unexpected_before_init)
         except (grpc.aio.AioRpcError, ActorInitError) as error:
-            reason = (f"{error.code().name}: {error.details()}"
-                      if isinstance(error, grpc.aio.AioRpcError) else str(error))
+            reason = rpc_reason(error) if isinstance(error, grpc.aio.AioRpcError) else str(error)
             if not self.init_done.done():
                 self.init_done.set_exception(ActorInitError(reason))
             self.stream_over(reason)
@@ -199,18 +201,6 @@ class ServiceActorLink(ActorLink):
         if not self.init_done.done():
             self.init_done.set_result(None)
         self.stream_over(await self.read_loop(call.read))
-
-    async def _read_init(self, call: grpc.aio.StreamStreamCall) -> None:
-        while True:
-            data = await call.read()
-            if data is grpc.aio.EOF:
-                raise ActorInitError("end of stream before init data")
-            if data.state == HEARTBEAT:
-                self.outbox.send(ActorInput(state=HEARTBEAT))
-            elif data.state == NORMAL and data.HasField("init_output"):
-                return
-            else:
-                raise ActorInitError(f"Data [{data.WhichOneof('data')}] received before init data")
 
     def cancel(self) -> None:
         super().cancel()

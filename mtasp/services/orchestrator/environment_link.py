@@ -9,24 +9,35 @@ from typing import TYPE_CHECKING
 import grpc
 from cogment.api import common_pb2, environment_pb2, environment_pb2_grpc
 
-from mtasp.services.orchestrator.streams import Outbox
+from mtasp.services.orchestrator.streams import (
+    END,
+    HEARTBEAT,
+    LAST,
+    LAST_ACK,
+    NORMAL,
+    Outbox,
+    addressed_message,
+    read_init_output,
+    rpc_reason,
+    send_end,
+)
 
 if TYPE_CHECKING:
     from mtasp.services.orchestrator.trial import Trial
 
 log = logging.getLogger("mtasp.orchestrator")
 
-NORMAL = common_pb2.NORMAL
-HEARTBEAT = common_pb2.HEARTBEAT
-LAST = common_pb2.LAST
-LAST_ACK = common_pb2.LAST_ACK
-END = common_pb2.END
 EnvInput = environment_pb2.EnvRunTrialInput
 _LAST_MESSAGE = EnvInput(state=LAST)
 
 
 class EnvironmentInitError(Exception):
     """The environment stream failed before ``init_output``."""
+
+
+def _unexpected_before_init(reply: environment_pb2.EnvRunTrialOutput) -> str:
+    return (f"unexpected [{reply.WhichOneof('data')}] in state "
+            f"[{common_pb2.CommunicationState.Name(reply.state)}] before init")
 
 
 class EnvironmentLink:
@@ -56,7 +67,7 @@ class EnvironmentLink:
         try:
             await self._read_loop()
         except grpc.aio.AioRpcError as error:
-            self._stream_lost(f"{error.code().name}: {error.details()}")
+            self._stream_lost(rpc_reason(error))
         except asyncio.CancelledError:
             raise
         else:
@@ -77,17 +88,8 @@ class EnvironmentLink:
         if trial.params.environment.HasField("config"):
             init.config.content = trial.params.environment.config.content
         self.outbox.send(message)
-        while True:
-            reply = await call.read()
-            if reply is grpc.aio.EOF:
-                raise EnvironmentInitError("end of stream before init data")
-            if reply.state == HEARTBEAT:
-                self.outbox.send(EnvInput(state=HEARTBEAT))
-            elif reply.state == NORMAL and reply.HasField("init_output"):
-                return
-            else:
-                raise EnvironmentInitError(f"unexpected [{reply.WhichOneof('data')}] in state "
-                                           f"[{common_pb2.CommunicationState.Name(reply.state)}] before init")
+        await read_init_output(call.read, self.outbox, EnvInput, EnvironmentInitError,
+                               _unexpected_before_init)
 
     async def _read_loop(self) -> None:
         call = self._call
@@ -132,11 +134,7 @@ class EnvironmentLink:
     def send_message(self, message: common_pb2.Message, tick_id: int) -> None:
         if self.outbox is None or self.ended:
             return
-        out = EnvInput(state=NORMAL)
-        out.message.CopyFrom(message)
-        out.message.tick_id = tick_id
-        out.message.receiver_name = self.name
-        self.outbox.send(out)
+        self.outbox.send(addressed_message(EnvInput, message, tick_id, self.name))
 
     def end(self, details: str) -> None:
         """Queue END (with ``details`` if any) and the half-close."""
@@ -145,11 +143,7 @@ class EnvironmentLink:
         self.ended = True
         if self.outbox is None:
             return
-        message = EnvInput(state=END)
-        if details:
-            message.details = details
-        self.outbox.send(message)
-        self.outbox.close()
+        send_end(self.outbox, EnvInput, details)
 
     async def closed(self) -> None:
         if self.outbox is not None:

@@ -12,10 +12,22 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 import grpc
+from cogment.api import common_pb2
 
 log = logging.getLogger("mtasp.orchestrator")
 
+NORMAL = common_pb2.NORMAL
+HEARTBEAT = common_pb2.HEARTBEAT
+LAST = common_pb2.LAST
+LAST_ACK = common_pb2.LAST_ACK
+END = common_pb2.END
+
 _CLOSE = object()
+
+
+def rpc_reason(error: grpc.aio.AioRpcError) -> str:
+    """How a failed call is reported: ``CODE: details``."""
+    return f"{error.code().name}: {error.details()}"
 
 
 class Outbox:
@@ -69,9 +81,47 @@ class Outbox:
                 raise
             except Exception as error:  # the peer went away: grpc raises several kinds here
                 self.broken = True
-                reason = (f"{error.code().name}: {error.details()}" if isinstance(error, grpc.aio.AioRpcError)
-                          else repr(error))
+                reason = rpc_reason(error) if isinstance(error, grpc.aio.AioRpcError) else repr(error)
                 log.debug("stream %s: write failed: %s", self.name, reason)
                 if self._on_failure is not None:
                     self._on_failure(f"write failed: {reason}")
                 return
+
+
+# The RunTrial streams to actors and to the environment share these steps; ``input_type`` is
+# the stream's input message (``ActorRunTrialInput`` or ``EnvRunTrialInput``).
+
+async def read_init_output(read: Callable[[], Awaitable[Any]], outbox: Outbox, input_type: type,
+                           init_error: Callable[[str], Exception],
+                           unexpected: Callable[[Any], str]) -> None:
+    """Read up to the peer's ``init_output``, answering heartbeats; raise ``init_error`` on
+    end of stream or (with ``unexpected(data)`` as the reason) on anything else."""
+    while True:
+        data = await read()
+        if data is grpc.aio.EOF:
+            raise init_error("end of stream before init data")
+        if data.state == HEARTBEAT:
+            outbox.send(input_type(state=HEARTBEAT))
+        elif data.state == NORMAL and data.HasField("init_output"):
+            return
+        else:
+            raise init_error(unexpected(data))
+
+
+def addressed_message(input_type: type, message: common_pb2.Message, tick_id: int,
+                      receiver_name: str) -> Any:
+    """``message`` as a NORMAL ``input_type`` for ``receiver_name`` at ``tick_id``."""
+    out = input_type(state=NORMAL)
+    out.message.CopyFrom(message)
+    out.message.tick_id = tick_id
+    out.message.receiver_name = receiver_name
+    return out
+
+
+def send_end(outbox: Outbox, input_type: type, details: str) -> None:
+    """Queue END (with ``details`` if any) and the half-close."""
+    message = input_type(state=END)
+    if details:
+        message.details = details
+    outbox.send(message)
+    outbox.close()

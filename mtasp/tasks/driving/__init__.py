@@ -42,30 +42,34 @@ def _arena_and_config(arena_type: type[Arena], options: dict[str, Any]) -> tuple
     return arena_type(**arena_options), config
 
 
-def make_block_task(*, seed: int | None = None, **options: Any) -> DrivingTask:
-    """The block task: 5 boxes of 2x2 m by default, all re-drawn at every reset."""
+def _make_task(name: str, arena_type: type[Arena], seed: int | None, options: dict[str, Any]) -> DrivingTask:
     from mtasp.tasks.driving.task import DrivingTask
 
-    arena, config = _arena_and_config(BlockArena, options)
-    return DrivingTask(BLOCK, arena, seed=seed, config=config)
+    arena, config = _arena_and_config(arena_type, options)
+    return DrivingTask(name, arena, seed=seed, config=config)
+
+
+def _task_spec(name: str, arena_type: type[Arena], options: dict[str, Any]) -> TaskSpec:
+    arena, config = _arena_and_config(arena_type, options)
+    return driving_spec(name, arena, config)
+
+
+def make_block_task(*, seed: int | None = None, **options: Any) -> DrivingTask:
+    """The block task: 5 boxes of 2x2 m by default, all re-drawn at every reset."""
+    return _make_task(BLOCK, BlockArena, seed, options)
 
 
 def block_task_spec(*, seed: int | None = None, **options: Any) -> TaskSpec:
-    arena, config = _arena_and_config(BlockArena, options)
-    return driving_spec(BLOCK, arena, config)
+    return _task_spec(BLOCK, BlockArena, options)
 
 
 def make_racetrack_task(*, seed: int | None = None, **options: Any) -> DrivingTask:
     """The racetrack task: drive around a closed rounded-rectangle track (no obstacles by default)."""
-    from mtasp.tasks.driving.task import DrivingTask
-
-    arena, config = _arena_and_config(RacetrackArena, options)
-    return DrivingTask(RACETRACK, arena, seed=seed, config=config)
+    return _make_task(RACETRACK, RacetrackArena, seed, options)
 
 
 def racetrack_task_spec(*, seed: int | None = None, **options: Any) -> TaskSpec:
-    arena, config = _arena_and_config(RacetrackArena, options)
-    return driving_spec(RACETRACK, arena, config)
+    return _task_spec(RACETRACK, RacetrackArena, options)
 
 
 __all__ = [

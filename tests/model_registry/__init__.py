@@ -1,0 +1,1 @@
+"""Model registry tests (a package, so that they can import tests.helpers)."""
