@@ -65,6 +65,7 @@ class LaunchStats:
     by_mode: Counter = field(default_factory=Counter)
     trial_s: Counter = field(default_factory=Counter)  # mode[+intern] -> summed start-to-end seconds
     intern_slots: int = 0                  # ended trials that carried a live intern's slot
+    first_intern_episode: int = -1         # the episode of the first trial that carried it
     episodes: int = 0
     wall_s: float = 0.0
     interrupted: bool = False
@@ -77,6 +78,7 @@ class LaunchStats:
         return {"trials_started": self.trials_started, "trials_ended": self.trials_ended,
                 "samples": self.samples, "by_mode": dict(self.by_mode), "episodes": self.episodes,
                 "trial_s": dict(self.trial_s), "intern_slots": self.intern_slots,
+                "first_intern_episode": self.first_intern_episode,
                 "wall_s": self.wall_s, "interrupted": self.interrupted, "error": self.error,
                 "trials_lost": self.trials_lost, "retries": self.retries, "lost": self.lost}
 
@@ -339,6 +341,8 @@ class Launcher:
 
     async def _run_trial(self, plan: TrialPlan, watcher: TrialWatcher, announcement: Announcement) -> None:
         intern = self._intern_slot(plan)
+        if intern and self.stats.first_intern_episode < 0:
+            self.stats.first_intern_episode = plan.episode
         params = trial_parameters(plan, self.config, self.spec, self.run_id, self.endpoints, announcement,
                                   intern_client=intern)
         ended = watcher.expect(plan.trial_id)

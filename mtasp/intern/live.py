@@ -129,6 +129,7 @@ class InternStats:
     trials_joined: int = 0
     join_failures: int = 0
     trials_played: int = 0          # trials whose intern phase it played to the end
+    first_episode: int = -1         # the run's episode of the first of those
     attempts: int = 0
     successes: int = 0
     transitions: int = 0            # in the intern's replay buffer
@@ -339,6 +340,8 @@ class LiveIntern:
             return
         if record.rollout is None or record.rollout.intern is None:
             return  # an invalid goal, or a trial that failed: nothing to learn
+        if self.stats.trials_played == 0:
+            self.stats.first_episode = record.rollout.episode
         self.stats.trials_played += 1
         self.stats.attempts += 1
         self.stats.successes += int(record.rollout.intern_success)

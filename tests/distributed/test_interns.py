@@ -196,8 +196,10 @@ def _start_intern(run_dir: Path, log: Path) -> subprocess.Popen:
 @pytest.mark.slow
 def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_run(tmp_path: Path):
     run_dir = tmp_path / "run"
+    # A join window wide enough for a loaded CI machine; trials without an intern never wait on it.
     argv = [sys.executable, "-m", "mtasp", "train", *QUICK, "--set", f"curriculum.episodes={EPISODES}",
-            "--set", f"curriculum.eval_every={EVAL_EVERY}", "--run-dir", str(run_dir), "--no-progress"]
+            "--set", f"curriculum.eval_every={EVAL_EVERY}", "--set", "launcher.intern_join_timeout_s=10",
+            "--run-dir", str(run_dir), "--no-progress"]
     train = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     interns: list[subprocess.Popen] = []
     log = tmp_path / "intern.log"
@@ -213,7 +215,7 @@ def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_r
         wait_until(lambda: _json(stats).get("attempts", 0) >= 1 or train.poll() is not None, 90,
                    "the intern's first attempt")
         assert _json(stats).get("attempts", 0) >= 1, log.read_text()[-3000:]
-        assert rows_of(run_dir) <= attached_at + 2
+        first_attempt = _json(stats)["first_episode"]
         # Its transitions reach its learner: a replay buffer and an update round (N * m attempts).
         wait_until(lambda: _json(stats).get("updates", 0) >= 1 or train.poll() is not None, 120,
                    "the intern's first update")
@@ -239,6 +241,10 @@ def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_r
     assert trained["errors"] == [] and trained.get("trials_failed", 0) == 0
     assert [int(r["episode"]) for r in rows(run_dir / "metrics.csv")] == list(range(1, EPISODES + 1))
     assert launched["intern_slots"] >= 2 * TRIALS_PER_EPISODE
+    # Goals within the next episode: the launcher offers the slot in the episode running when the
+    # lease appeared (or the one after), and the intern plays the first trial offered or the next.
+    assert attached_at <= launched["first_intern_episode"] <= attached_at + 2, launched
+    assert first_attempt <= launched["first_intern_episode"] + 1, (first_attempt, launched)
     assert "intern" not in trained["learner_versions"]  # the trainer never learned from the intern
     assert "resumed from" in log.read_text()  # the second intern went on from the first one's weights
     intern_evals = rows(run_dir / "intern" / "eval.csv")

@@ -177,6 +177,16 @@ async def main(port: int, root: Path, only_actors: bool) -> None:
     await context.serve_all_registered(cogment.ServedEndpoint(port=port))
 
 
+async def join(root: Path, trial_id: str, orchestrator: str, actor_name: str) -> None:
+    """Join ``trial_id`` as the client actor ``actor_name`` (the scripted actor plays it)."""
+    context = cogment.Context(cog_settings=cog_settings, user_id="sdk-client", prometheus_registry=None)
+    context.register_actor(make_actor(root), "scripted", ["teacher", "student", "intern"])
+    await context.join_trial(trial_id, cogment.Endpoint(orchestrator), actor_name=actor_name)
+
+
 if __name__ == "__main__":
     logging.basicConfig(level=logging.WARNING)
-    asyncio.run(main(int(sys.argv[1]), Path(sys.argv[2]), "--only-actors" in sys.argv))
+    if sys.argv[1] == "--join":  # --join RECORDS TRIAL_ID ORCHESTRATOR ACTOR_NAME
+        asyncio.run(join(Path(sys.argv[2]), sys.argv[3], sys.argv[4], sys.argv[5]))
+    else:
+        asyncio.run(main(int(sys.argv[1]), Path(sys.argv[2]), "--only-actors" in sys.argv))

@@ -77,6 +77,16 @@ def start_sdk_app(log_dir: Path, name: str = "sdk_app", only_actors: bool = Fals
     return SdkApp(process, port, records)
 
 
+def join_as_client(log_dir: Path, name: str, trial_id: str, orchestrator: Orchestrator,
+                   actor_name: str) -> SdkApp:
+    """A process that joins ``trial_id`` as the client actor ``actor_name`` (the scripted actor)."""
+    records = Path(log_dir) / f"{name}-records"
+    records.mkdir(parents=True, exist_ok=True)
+    argv = python_script(SDK_APP, "--join", str(records), trial_id, orchestrator.endpoint, actor_name)
+    process = ServiceProcess(name, argv, log_dir, env={"PYTHONPATH": str(HERE.parents[1])})
+    return SdkApp(process, 0, records)
+
+
 def actor(name: str, actor_class: str = "student", endpoint: str = "", script: dict | None = None,
           **fields: Any) -> common_pb2.ActorParams:
     params = common_pb2.ActorParams(name=name, actor_class=actor_class, endpoint=endpoint,

@@ -11,6 +11,7 @@ from tests.orchestrator.support import (
     actor,
     control,
     events,
+    join_as_client,
     records,
     run_trial,
     samples,
@@ -84,6 +85,38 @@ def test_actor_process_killed(orchestrator, app, logs, optional):
         assert [s["tick"] for s in logged] == list(range(7))
         assert all(s["unavailable"] == [0] for s in logged[2:6])
         assert [e["type"] for e in events(app, trial_id, "survivor")][-1] == "FINAL"
+    else:
+        assert _forced_termination(app, trial_id) == [
+            "Forced termination: Action processing requirement failure "
+            "[Required actors [victim] unavailable at tick [2]]"]
+
+
+@pytest.mark.parametrize("optional", [False, True], ids=["required", "optional"])
+def test_client_actor_process_killed(orchestrator, app, logs, optional):
+    """kill -9 of a joined client actor while the trial waits on it: it is disengaged at once."""
+    trial_id = f"client-killed-{optional}"
+    actors = [actor("victim", endpoint="cogment://client", script={"skip": [2]}, optional=optional),
+              actor("survivor", endpoint=app.endpoint)]
+    params = trial_params(app.endpoint, actors, datalog=app.endpoint, max_steps=5)
+    clients = []
+
+    async def scenario(controller, _):
+        async def join_then_kill() -> None:
+            clients.append(join_as_client(logs, f"client-{optional}", trial_id, orchestrator, "victim"))
+            await wait_for_tick(clients[0], trial_id, "victim", 2)
+            clients[0].process.kill()
+        await run_trial(controller, params, trial_id, while_running=join_then_kill)
+    try:
+        control(orchestrator, scenario)
+    finally:
+        for client in clients:
+            client.process.stop()
+
+    if optional:
+        assert _forced_termination(app, trial_id) == []
+        logged = samples(app, trial_id)
+        assert [s["tick"] for s in logged] == list(range(7))
+        assert all(s["unavailable"] == [0] for s in logged[2:6])
     else:
         assert _forced_termination(app, trial_id) == [
             "Forced termination: Action processing requirement failure "

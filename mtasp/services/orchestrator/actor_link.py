@@ -229,14 +229,18 @@ class ClientActorLink(ActorLink):
             self.init_done.set_result(None)
         reader = asyncio.create_task(self.read_loop(context.read))
         finished = asyncio.create_task(self.finished.wait())
-        await asyncio.wait((reader, finished), return_when=asyncio.FIRST_COMPLETED)
-        if reader.done():  # the client went away: nothing more to write to it
-            self.stream_over(reader.result())
-            self.outbox.cancel()
-        # grpc.aio refuses a handler that returns with a read pending
-        reader.cancel()
-        finished.cancel()
-        await asyncio.gather(reader, finished, return_exceptions=True)
+        try:
+            await asyncio.wait((reader, finished), return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            # A client that dies (kill -9) gets this handler cancelled by grpc.aio rather than
+            # an EOF: it must be disengaged either way, or its trial waits on it until inactivity.
+            if reader.done() or not finished.done():
+                self.stream_over(_client_gone_reason(reader))
+                self.outbox.cancel()
+            # grpc.aio refuses a handler that returns with a read pending
+            reader.cancel()
+            finished.cancel()
+            await asyncio.gather(reader, finished, return_exceptions=True)
 
     def stream_over(self, reason: str) -> None:
         super().stream_over(reason)
@@ -249,3 +253,10 @@ class ClientActorLink(ActorLink):
     def cancel(self) -> None:
         super().cancel()
         self.finished.set()
+
+
+def _client_gone_reason(reader: asyncio.Task) -> str:
+    """Why a client actor's stream is over, from its read loop if that finished."""
+    if reader.done() and not reader.cancelled() and reader.exception() is None:
+        return reader.result()
+    return "the client actor's connection was lost"
