@@ -119,7 +119,7 @@ def plot(rows: list[dict], seeds: list[int], path: Path, budget: int) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", help="write the summary figures to this file")
-    parser.add_argument("--out", default="benchmark-results/learning", help="folder for runs, CSV and PNG")
+    parser.add_argument("--out", default="benchmarks/results/learning", help="folder for runs, CSV and PNG")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=2, help="runs in parallel (one core each)")
     parser.add_argument("--student-steps", type=int, default=20_000, help="student step budget per run")

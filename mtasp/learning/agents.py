@@ -19,7 +19,14 @@ import numpy as np
 import torch
 
 from mtasp.config.algorithm import MTASPConfig
-from mtasp.learning.maps import network_maps, unpack_map
+from mtasp.learning.maps import (
+    block_or,
+    pool_packed,
+    pooled_goal_disks,
+    unpack_map,
+    unpack_pooled,
+    with_goal_channel,
+)
 from mtasp.learning.networks import ActionScaler, is_goal_conditioned, make_networks, map_block
 from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn
@@ -105,31 +112,52 @@ class Agent:
         policy, critic = make_networks(spec, role, config.network)
         self.td3 = TD3(policy.to(self.device), critic.to(self.device), config.td3, generator)
         self.goal_conditioned = is_goal_conditioned(role)
-        self.buffer = ReplayBuffer(transition_fields(spec, self.goal_conditioned),
-                                   config.buffer.capacity, rng)
         self.block = map_block(config.network)
+        self.buffer = ReplayBuffer(transition_fields(spec, self.goal_conditioned, self.block),
+                                   config.buffer.capacity, rng)
         self.version = 0  # bumped by the learner after each round of updates
 
     def add(self, transitions: Transitions) -> None:
         """Store transitions and fold their vector inputs into the input statistics."""
         if len(transitions["reward"]) == 0:
             return
-        self.buffer.add(transitions)
+        self.buffer.add(self.with_pooled_maps(transitions))
         inputs = self.vector_input(transitions["vector"], transitions.get("goal"))
         for network in self.td3.networks().values():
             network.encoder.normalizer.update(inputs)
+
+    def with_pooled_maps(self, transitions: Transitions) -> Transitions:
+        """``transitions`` plus the pooled-map cache its buffer keeps (when the encoder pools)."""
+        if self.block == 1 or "map" not in transitions:
+            return transitions
+        return {**transitions,
+                "pooled_map": pool_packed(self.spec, self.block, transitions["map"]),
+                "next_pooled_map": pool_packed(self.spec, self.block, transitions["next_map"])}
 
     def vector_input(self, vector: np.ndarray, goal: np.ndarray | None) -> torch.Tensor:
         parts = [vector, goal] if self.goal_conditioned else [vector]
         return torch.from_numpy(np.concatenate(parts, axis=1)).to(self.device)
 
-    def map_input(self, packed: np.ndarray | None, goal: np.ndarray | None) -> torch.Tensor | None:
-        """Packed stored maps -> the encoder's pooled float maps (None for vector tasks)."""
-        if packed is None:
-            return None
-        maps = network_maps(self.spec, self.block, unpack_map(packed, self.spec.occupancy_map.shape[-2:]),
-                            goal if self.goal_conditioned else None)
-        return torch.from_numpy(maps).to(self.device, torch.float32)
+    def map_inputs(self, data: Transitions, keys: tuple[str, ...],
+                   goal: np.ndarray | None) -> list[torch.Tensor | None]:
+        """Stored maps ``data[key]`` -> the encoder's pooled float maps, one per key.
+
+        Reads the pooled cache when there is one; the goal channel is drawn once for all keys
+        (a state and its next state share the goal). None for vector tasks.
+        """
+        if "map" not in data:
+            return [None] * len(keys)
+        goal = goal if self.goal_conditioned else None
+        disks = None if goal is None else pooled_goal_disks(self.spec.map_grid, goal, self.block)
+        out = []
+        for key in keys:
+            if f"pooled_{key}" in data:
+                pooled = unpack_pooled(self.spec, self.block, data[f"pooled_{key}"])
+            else:
+                pooled = block_or(unpack_map(data[key], self.spec.occupancy_map.shape[-2:]), self.block)
+            maps = with_goal_channel(self.spec, self.block, pooled, goal, disks)
+            out.append(torch.from_numpy(maps).to(self.device, torch.float32))
+        return out
 
     def to_batch(self, data: Transitions) -> TensorBatch:
         goal = data.get("goal")
@@ -137,11 +165,7 @@ class Agent:
         def tensor(key: str, dtype: torch.dtype = torch.float32) -> torch.Tensor:
             return torch.from_numpy(data[key]).to(self.device, dtype)
 
-        maps = next_maps = None
-        if "map" in data:  # one pass for both: the state and the next state share the goal
-            both = self.map_input(np.concatenate([data["map"], data["next_map"]]),
-                                  None if goal is None else np.concatenate([goal, goal]))
-            maps, next_maps = both.chunk(2)
+        maps, next_maps = self.map_inputs(data, ("map", "next_map"), goal)
         return TensorBatch(
             vector=self.vector_input(data["vector"], goal), maps=maps,
             action=tensor("action"), reward=tensor("reward"),

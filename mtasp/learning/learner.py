@@ -58,8 +58,8 @@ class MTASPLearner:
         self.scaler = ActionScaler(spec)
         self._success_fn = success_fn
         self.agents = self._build_agents(streams[1])
-        self.demos = ReplayBuffer(transition_fields(spec, True), config.buffer.demo_capacity,
-                                  np.random.default_rng(streams[2]))
+        self.demos = ReplayBuffer(transition_fields(spec, True, self.agents["student"].block),
+                                  config.buffer.demo_capacity, np.random.default_rng(streams[2]))
         self.counters: Counter[str] = Counter()
 
     def _build_agents(self, seeds: np.random.SeedSequence) -> dict[str, Agent]:
@@ -92,8 +92,9 @@ class MTASPLearner:
             self.agents[teacher_name(k)].add(teacher_transitions(rollout.teacher, reward, self.scaler, k))
             if rollout.goal_valid:
                 # The demonstration: the teacher's own actions from s0 to g, relabelled with g.
-                self.demos.add(goal_transitions(rollout.teacher, rollout.goal, self.success_fn,
-                                                self.rewards, self.scaler, k))
+                demo = goal_transitions(rollout.teacher, rollout.goal, self.success_fn, self.rewards,
+                                        self.scaler, k)
+                self.demos.add(self.agents["student"].with_pooled_maps(demo))
         for name, phase in (("student", rollout.student), ("intern", rollout.intern)):
             if phase is not None and name in self.agents:
                 self.agents[name].add(self._attempt_transitions(phase, rollout))
@@ -173,7 +174,7 @@ class MTASPLearner:
             batch.bc_mask = torch.ones(len(batch.action) - size, device=student.device)
         elif c.bc_mode == "demonstration" and demos is not None:
             batch.bc_vector = student.vector_input(demos["vector"], demos["goal"])
-            batch.bc_maps = student.map_input(demos.get("map"), demos["goal"])
+            batch.bc_maps = student.map_inputs(demos, ("map",), demos["goal"])[0]
             batch.bc_target = torch.from_numpy(demos["action"]).to(student.device)
             batch.bc_mask = torch.ones(len(demos["action"]), device=student.device)
         elif c.bc_mode == "teacher_policy":
@@ -193,7 +194,7 @@ class MTASPLearner:
                 continue  # random goals (no curriculum) have no teacher to imitate
             rows = np.flatnonzero(own["teacher"] == k)
             teacher = self.agents[teacher_name(int(k))]
-            maps = None if "map" not in own else teacher.map_input(own["map"][rows], None)
+            maps = teacher.map_inputs({k: v[rows] for k, v in own.items()}, ("map",), None)[0]
             target[rows] = teacher.td3.policy(teacher.vector_input(own["vector"][rows], None), maps)
             mask[rows] = 1.0
         batch.bc_target, batch.bc_mask = target, mask

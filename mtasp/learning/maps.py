@@ -117,10 +117,32 @@ def network_maps(spec: TaskSpec, block: int, car_obstacles: np.ndarray,
     ``car_obstacles`` are unpacked channels 0-1 ``[B, 2, H, W]``; with ``goals``, the pooled
     goal disk is channel 2 (goal-conditioned roles).
     """
-    pooled = block_or(car_obstacles, block)
+    return with_goal_channel(spec, block, block_or(car_obstacles, block), goals)
+
+
+def with_goal_channel(spec: TaskSpec, block: int, pooled: np.ndarray, goals: np.ndarray | None,
+                      disks: np.ndarray | None = None) -> np.ndarray:
+    """Pooled channels 0-1, plus the pooled goal disk of ``goals`` (or the given ``disks``)."""
     if goals is None:
         return pooled
-    return np.concatenate([pooled, pooled_goal_disks(spec.map_grid, goals, block)[:, None]], axis=1)
+    disks = pooled_goal_disks(spec.map_grid, goals, block) if disks is None else disks
+    return np.concatenate([pooled, disks[:, None]], axis=1)
+
+
+def pool_packed(spec: TaskSpec, block: int, packed: np.ndarray) -> np.ndarray:
+    """Packed full maps -> packed pooled maps, the cache the replay keeps next to them.
+
+    Pooling once when a transition is stored, not each time it is sampled, takes the map
+    work out of the update (2 x 29 bytes per 15x15 map)."""
+    return occupancy.pack_map(block_or(unpack_map(packed, spec.occupancy_map.shape[-2:]), block))
+
+
+def unpack_pooled(spec: TaskSpec, block: int, packed: np.ndarray) -> np.ndarray:
+    return occupancy.unpack_map(packed, STORED_CHANNELS, network_map_shape(spec, block))
+
+
+def pooled_packed_size(spec: TaskSpec, block: int) -> int:
+    return occupancy.packed_size(STORED_CHANNELS, network_map_shape(spec, block))
 
 
 def network_map_shape(spec: TaskSpec, block: int) -> tuple[int, int]:

@@ -13,20 +13,22 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from mtasp.learning.maps import packed_size
+from mtasp.learning.maps import packed_size, pooled_packed_size
 from mtasp.tasks.base import TaskSpec
 
 Transitions = dict[str, np.ndarray]
 """A batch of transitions: field name -> array with the batch on axis 0."""
 
 
-def transition_fields(spec: TaskSpec, with_goal: bool) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+def transition_fields(spec: TaskSpec, with_goal: bool,
+                      block: int = 1) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     """The stored fields of one agent's transitions, with their shapes and dtypes.
 
     ``vector``/``next_vector`` are the task's state vectors, ``goal`` the (possibly
     relabelled) desired goal of goal-conditioned agents, ``map``/``next_map`` the packed
     car/obstacle channels, ``action`` the action normalised to [-1, 1], ``teacher`` the index
-    of the teacher whose goal it was (-1: none), used by the authors' BC form.
+    of the teacher whose goal it was (-1: none), used by the authors' BC form. With a map
+    pooling ``block`` > 1, ``pooled_map``/``next_pooled_map`` cache the pooled maps.
     """
     obs, act = spec.observation.shape, spec.action.shape
     fields: dict[str, tuple[tuple[int, ...], np.dtype]] = {
@@ -43,6 +45,9 @@ def transition_fields(spec: TaskSpec, with_goal: bool) -> dict[str, tuple[tuple[
     if spec.occupancy_map is not None:
         fields["map"] = ((packed_size(spec),), np.dtype(np.uint8))
         fields["next_map"] = ((packed_size(spec),), np.dtype(np.uint8))
+        if block > 1:
+            fields["pooled_map"] = ((pooled_packed_size(spec, block),), np.dtype(np.uint8))
+            fields["next_pooled_map"] = ((pooled_packed_size(spec, block),), np.dtype(np.uint8))
     return fields
 
 

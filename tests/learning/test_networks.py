@@ -104,3 +104,29 @@ def test_policy_bytes_round_trip_with_version() -> None:
     np.testing.assert_array_equal(source.act(obs, 0.0, None), target.act(obs, 0.0, None))
     with pytest.raises(ValueError, match="not a teacher policy"):
         Policy(task.spec, "teacher", SMALL).load_bytes(data)
+
+
+def test_actor_and_learner_see_the_same_map_input() -> None:
+    """Policy.act's input for an observation == the learner's input for the stored transition,
+    through the pooled-map cache and without it."""
+    from mtasp.algorithm import collect_rollout
+    from mtasp.config import MTASPConfig, load_config
+    from mtasp.learning.learner import MTASPLearner
+    from mtasp.learning.policy import observation_inputs
+
+    task = ToyTask(with_map=True)
+    config = load_config(MTASPConfig, None, ["task=toy-map", "network.map_pool=4", "buffer.hindsight=none"])
+    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    policies = {name: Policy(task.spec, a.role, config.network) for name, a in learner.agents.items()}
+    rollout = collect_rollout(task, policies["teacher/0"], policies["student"], config.curriculum, seed=1,
+                              rng=np.random.default_rng(0), explore_sigma=0.5)
+    learner.observe(rollout)
+    student = learner.agents["student"]
+    stored = student.buffer.contents()
+    cached, = student.map_inputs(stored, ("map",), stored["goal"])
+    uncached, = student.map_inputs({"map": stored["map"]}, ("map",), stored["goal"])
+    assert torch.equal(cached, uncached)
+    task.restore(rollout.start_state)
+    task.set_goal(rollout.goal)
+    _, first = observation_inputs(task.spec, "student", task.observe(), block=4)
+    assert torch.equal(first[0], cached[0])
