@@ -113,14 +113,14 @@ def save_checkpoint(run_dir: Path, learner: MTASPLearner, state: TrainerState,
         save_tensors(tensors, str(staging / "optimizers" / f"{_file_name(name)}.safetensors"))
         generators[f"agent/{name}"] = td3.generator.get_state()
         agents[name] = {"updates": td3.updates, "actor_updates": td3.actor_updates, "optimizers": groups,
-                        "rng": agent.buffer._rng.bit_generator.state}
+                        "rng": agent.buffer.rng.bit_generator.state}
     save_tensors(generators, str(staging / "rng.safetensors"))
     buffers = _buffers(learner)
     replay = {name: _save_replay(buffer, staging / "replay" / f"{_file_name(name)}.safetensors", replay_last)
               for name, buffer in buffers.items()}
     document = {"format": FORMAT, "task": learner.spec.name, "trainer": asdict(state), "agents": agents,
                 "learner_rng": learner.rng.bit_generator.state,
-                "demonstrations_rng": learner.demos._rng.bit_generator.state, "replay": replay}
+                "demonstrations_rng": learner.demos.rng.bit_generator.state, "replay": replay}
     (staging / STATE).write_text(json.dumps(document, indent=1) + "\n")
     files = {str(path.relative_to(staging)): _digest(path) for path in sorted(staging.rglob("*"))
              if path.is_file()}
@@ -169,15 +169,8 @@ def _load_optimizers(optimizers: dict[str, torch.optim.Optimizer], tensors: dict
 
 def _save_replay(buffer: ReplayBuffer, path: Path, limit: int) -> dict[str, Any]:
     """Save ``buffer`` (its ring layout when it fits in ``limit``, else its newest ``limit``)."""
-    size = len(buffer)
-    exact = size <= limit
-    if exact:
-        arrays = {name: values[:size] for name, values in buffer._data.items()}
-        position = buffer._next
-    else:
-        arrays = {name: values[-limit:] for name, values in buffer.contents().items()} if limit else {
-            name: values[:0] for name, values in buffer._data.items()}
-        position = len(next(iter(arrays.values())))
+    exact = len(buffer) <= limit
+    arrays, position = buffer.state(limit)
     save_arrays({name: np.ascontiguousarray(values) for name, values in arrays.items()}, str(path))
     return {"file": f"replay/{path.name}", "exact": exact, "size": len(next(iter(arrays.values()))),
             "next": int(position), "added": int(buffer.added), "capacity": buffer.capacity}
@@ -190,16 +183,10 @@ def _buffers(learner: MTASPLearner) -> dict[str, ReplayBuffer]:
 
 def _load_replay(buffer: ReplayBuffer, arrays: dict[str, np.ndarray], meta: dict[str, Any],
                  origin: Path) -> None:
-    if set(arrays) != set(buffer._data) or meta["capacity"] != buffer.capacity:
-        raise CheckpointError(f"{origin}: replay fields {sorted(arrays)} (capacity {meta['capacity']}) "
-                              f"do not fit this run's buffer ({sorted(buffer._data)}, "
-                              f"capacity {buffer.capacity})")
-    size = int(meta["size"])
-    for name, values in arrays.items():
-        buffer._data[name][:size] = values
-    buffer._size = size
-    buffer._next = int(meta["next"]) % buffer.capacity
-    buffer.added = int(meta["added"])
+    try:
+        buffer.restore(arrays, int(meta["next"]), int(meta["added"]), capacity=meta["capacity"])
+    except ValueError as error:
+        raise CheckpointError(f"{origin}: {error}") from None
 
 
 # ---------------------------------------------------------------------- verify and load
@@ -268,9 +255,9 @@ def load_checkpoint(run_dir: Path, learner: MTASPLearner) -> TrainerState | None
         tensors = load_tensors(str(final / "optimizers" / f"{_file_name(name)}.safetensors"))
         _load_optimizers({"policy": td3.policy_optimizer, "critic": td3.critic_optimizer}, tensors,
                          saved["optimizers"])
-        agent.buffer._rng.bit_generator.state = saved["rng"]
+        agent.buffer.rng.bit_generator.state = saved["rng"]
     learner.rng.bit_generator.state = document["learner_rng"]
-    learner.demos._rng.bit_generator.state = document["demonstrations_rng"]
+    learner.demos.rng.bit_generator.state = document["demonstrations_rng"]
     buffers = _buffers(learner)
     for name, buffer in buffers.items():
         meta = document["replay"][name]

@@ -58,6 +58,7 @@ from mtasp.plotting import plot_run
 from mtasp.rollout import Rollout
 from mtasp.samples import RecordError, TrialRecorder
 from mtasp.spec import pb
+from mtasp.tasks.base import TaskObservation
 from mtasp.tasks.registry import task_spec
 
 log = logging.getLogger("mtasp.intern")
@@ -140,13 +141,18 @@ class InternStats:
 
 
 class InternLearner:
-    """The intern's learner and its acting policy; every learner call runs on one thread."""
+    """The intern's learner and its acting policy; every learner call runs on one thread.
+
+    Inference runs on a thread of its own (as in the actor service), so neither acting nor
+    an update round blocks the event loop that answers the trials' ticks.
+    """
 
     def __init__(self, run: InternRun) -> None:
         self.run = run
         self.spec = task_spec(run.config.task)
         self.learner = MTASPLearner(self.spec, intern_config(run.config))
         self.thread = Offload(1, "intern-learner")
+        self.inference = Offload(1, "intern-infer")
         self.policy = self._policy()
         c = run.config.curriculum
         self.attempts_per_update = c.n_teachers * c.goals_per_teacher
@@ -176,6 +182,12 @@ class InternLearner:
         losses = self.learner.update()
         self.policy = self._policy()  # swapped whole: trials in flight pick it up at their next step
         return {"intern_success": float(np.mean(successes)), "attempts": len(successes), **losses}
+
+    async def act(self, observation: TaskObservation, sigma: float,
+                  rng: np.random.Generator) -> tuple[np.ndarray, int]:
+        """The current policy's action for ``observation`` (off the event loop), and its version."""
+        policy = self.policy  # one policy for both: an update may swap it meanwhile
+        return await self.inference(policy.act, observation, sigma, rng), policy.version
 
     async def observe(self, rollout: Rollout) -> dict[str, float] | None:
         return await self.thread(self._observe, rollout)
@@ -214,6 +226,7 @@ class InternLearner:
     def close(self) -> None:
         if self._task is not None:
             self._task.close()
+        self.inference.close()
         self.thread.close()
 
 
@@ -324,9 +337,9 @@ class LiveIntern:
             actions = {}
             if event.type == cogment.EventType.ACTIVE:
                 if codec.message_role(message) == ROLE:
-                    policy = self.learner.policy
-                    values = policy.act(codec.decode_observation(message, spec), sigma, rng)
-                    actions[ROLE] = codec.encode_action(values, policy.version)
+                    values, version = await self.learner.act(codec.decode_observation(message, spec),
+                                                             sigma, rng)
+                    actions[ROLE] = codec.encode_action(values, version)
                 session.do_action(actions.get(ROLE, codec.idle_action()))
             recorder.add(message, actions)
         await self._learn(recorder)

@@ -104,5 +104,50 @@ class ReplayBuffer:
         order = (self._next - self._size + np.arange(self._size)) % self.capacity
         return {name: values[order] for name, values in self._data.items()}
 
+    @property
+    def rng(self) -> np.random.Generator:
+        """The generator :meth:`sample` draws from (its ``bit_generator.state`` is what to save)."""
+        return self._rng
+
+    def state(self, last: int) -> tuple[Transitions, int]:
+        """The newest ``last`` transitions, with the write position that goes with them.
+
+        A buffer holding at most ``last`` transitions gives its filled slots as laid out in
+        the ring (oldest first only until the ring has wrapped) and its own write position,
+        so that :meth:`restore` rebuilds it exactly and sampling draws the same transitions.
+        A fuller one gives its newest ``last``, oldest first, and position ``last``.
+        The first kind are views of the buffer's storage (no copy of a large buffer): use them
+        before the next :meth:`add`.
+        """
+        if last < 0:
+            raise ValueError(f"last must be >= 0, got {last}")
+        if self._size <= last:
+            return {name: values[:self._size] for name, values in self._data.items()}, self._next
+        order = (self._next - last + np.arange(last)) % self.capacity
+        return {name: values[order] for name, values in self._data.items()}, last
+
+    def restore(self, arrays: Mapping[str, np.ndarray], position: int, added: int,
+                capacity: int | None = None) -> None:
+        """Refill the buffer from :meth:`state`'s ``arrays`` and ``position``; ``added`` is the new count.
+
+        ``capacity``, when given, is that of the buffer the state came from: it must equal
+        this one's, as must the fields. A :class:`ValueError` says what does not fit; the
+        buffer is changed only once everything fits.
+        """
+        if set(arrays) != set(self._data) or (capacity is not None and capacity != self.capacity):
+            raise ValueError(f"replay fields {sorted(arrays)} (capacity {capacity}) do not fit this "
+                             f"run's buffer ({sorted(self._data)}, capacity {self.capacity})")
+        sizes = {len(values) for values in arrays.values()}
+        if len(sizes) > 1:
+            raise ValueError(f"replay fields have different lengths: {sorted(sizes)}")
+        size = sizes.pop() if sizes else 0
+        if size > self.capacity:
+            raise ValueError(f"{size} transitions do not fit a replay buffer of capacity {self.capacity}")
+        for name, values in arrays.items():
+            self._data[name][:size] = values
+        self._size = size
+        self._next = int(position) % self.capacity
+        self.added = int(added)
+
     def nbytes_per_transition(self) -> int:
         return sum(v[0].nbytes for v in self._data.values())

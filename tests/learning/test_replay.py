@@ -85,3 +85,52 @@ def test_buffer_rejects_missing_fields_and_empty_sampling() -> None:
     del data["goal"]
     with pytest.raises(KeyError):
         buffer.add(data)
+
+
+def test_state_and_restore_round_trip_before_and_after_a_capacity_wrap() -> None:
+    fields = transition_fields(toy_spec(), with_goal=True)
+
+    def fresh(seed: int = 5) -> ReplayBuffer:
+        return ReplayBuffer(fields, capacity=5, rng=np.random.default_rng(seed))
+
+    buffer = fresh()
+    buffer.add(_transitions(0, 3))
+    arrays, position = buffer.state(10)  # fits: the ring layout itself
+    assert arrays["reward"].tolist() == [0, 1, 2] and position == 3
+    buffer.add(_transitions(3, 4))  # wraps: slots hold 5 6 2 3 4, the next write goes to slot 2
+    arrays, position = buffer.state(5)
+    assert arrays["reward"].tolist() == [5, 6, 2, 3, 4] and position == 2
+    copy = fresh(seed=99)
+    copy.rng.bit_generator.state = buffer.rng.bit_generator.state
+    copy.restore(arrays, position, buffer.added, capacity=buffer.capacity)
+    assert len(copy) == 5 and copy.added == 7
+    np.testing.assert_array_equal(copy.contents()["reward"], buffer.contents()["reward"])
+    np.testing.assert_array_equal(copy.sample(50)["reward"], buffer.sample(50)["reward"])  # bit-exact
+    buffer.add(_transitions(7, 1))
+    copy.add(_transitions(7, 1))  # overwrites the same (oldest) slot
+    assert copy.contents()["reward"].tolist() == buffer.contents()["reward"].tolist() == [3, 4, 5, 6, 7]
+
+    arrays, position = buffer.state(2)  # bounded: the newest two, oldest first
+    assert arrays["reward"].tolist() == [6, 7] and position == 2
+    small = fresh()
+    small.restore(arrays, position, buffer.added)
+    assert small.contents()["reward"].tolist() == [6, 7] and small.added == 8
+    small.add(_transitions(8, 1))
+    assert small.contents()["reward"].tolist() == [6, 7, 8]
+    arrays, position = buffer.state(0)
+    assert len(arrays["reward"]) == 0 and position == 0
+
+
+def test_restore_rejects_other_fields_or_capacity() -> None:
+    fields = transition_fields(toy_spec(), with_goal=True)
+    buffer = ReplayBuffer(fields, capacity=5, rng=np.random.default_rng(0))
+    buffer.add(_transitions(0, 3))
+    arrays, position = buffer.state(5)
+    with pytest.raises(ValueError, match="capacity 6"):
+        ReplayBuffer(fields, 5, np.random.default_rng(0)).restore(arrays, position, 3, capacity=6)
+    target = ReplayBuffer(fields, 5, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="do not fit"):
+        target.restore({k: v for k, v in arrays.items() if k != "goal"}, position, 3)
+    assert len(target) == 0 and target.added == 0  # unchanged
+    with pytest.raises(ValueError, match="capacity 2"):
+        ReplayBuffer(fields, 2, np.random.default_rng(0)).restore(arrays, position, 3)
