@@ -37,6 +37,7 @@ from mtasp.learning.maps import pack_map
 from mtasp.learning.policy import Policy
 from mtasp.learning.rewards import RewardTable
 from mtasp.rollout import Phase, Rollout
+from mtasp.schedule import evaluation_seeds
 from mtasp.tasks.base import GoalTask, TaskObservation
 from mtasp.turn import Role, TurnConfig, TurnMachine, TurnOutcome
 
@@ -224,10 +225,11 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
         raise ValueError(f"task: the config names '{config.task}' but the task given is '{task.spec.name}'")
     learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
     actors = _Actors(learner)
-    play_seeds, eval_seeds = np.random.SeedSequence(config.seed).spawn(2)
+    play_seeds, _ = np.random.SeedSequence(config.seed).spawn(2)
     rng = np.random.default_rng(play_seeds)
-    # The same evaluation goals and start states at every evaluation, so curves are comparable.
-    eval_seeds = np.random.default_rng(eval_seeds).integers(2**31, size=config.curriculum.eval_episodes)
+    # The same evaluation goals and start states at every evaluation (and in the distributed
+    # run), so curves are comparable.
+    eval_seeds = evaluation_seeds(config)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

@@ -50,7 +50,7 @@ def derive_seed(*path: int) -> int:
 
 
 def evaluation_seeds(config: MTASPConfig) -> np.ndarray:
-    """The evaluation start-state/goal seeds, the same set every round (as ``run_algorithm1``)."""
+    """The evaluation start-state/goal seeds, the same set every round; ``run_algorithm1`` uses them too."""
     _, eval_stream = np.random.SeedSequence(config.seed).spawn(2)
     return np.random.default_rng(eval_stream).integers(2**31, size=config.curriculum.eval_episodes)
 
