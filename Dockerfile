@@ -27,8 +27,8 @@ RUN pip install --index-url https://download.pytorch.org/whl/cpu "$(grep '^torch
 # The project, installed in place; the Cogment spec is generated at build time.
 COPY . .
 RUN pip install --no-deps --no-build-isolation -e . \
-    && python -m mtasp.build_spec \
-    && python -m mtasp.build_spec --check
+    && python -m mtasp.spec.build \
+    && python -m mtasp.spec.build --check
 
 # No default service: docker-compose.yaml gives each container its command.
 CMD ["mtasp", "--help"]

@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 
 setup: $(STAMP) spec
 
-$(STAMP): requirements.txt pyproject.toml
+$(STAMP): requirements.txt pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
@@ -18,10 +18,10 @@ $(STAMP): requirements.txt pyproject.toml
 	touch $@
 
 spec: $(STAMP)
-	$(PY) -m mtasp.build_spec
+	$(PY) -m mtasp.spec.build
 
 check-spec: $(STAMP)
-	$(PY) -m mtasp.build_spec --check
+	$(PY) -m mtasp.spec.build --check
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -71,7 +71,7 @@ services:
 
   environment:
     <<: *mtasp
-    command: ["python", "-m", "environment", "--port", "9001", "--workers", "2"]
+    command: ["python", "-m", "mtasp.app.environment", "--port", "9001", "--workers", "2"]
     healthcheck:
       test: ["CMD", "python", "docker/healthcheck.py", "127.0.0.1:9001"]
       <<: *grpc-health
@@ -81,7 +81,7 @@ services:
     command:
       - python
       - -m
-      - actors
+      - mtasp.app.actors
       - --port
       - "9003"
       - --workers
@@ -113,7 +113,7 @@ services:
       - --
       - python
       - -m
-      - trainer
+      - mtasp.app.trainer
       - --run-dir
       - /runs/${MTASP_RUN:-compose}
       - --run-id
@@ -141,7 +141,7 @@ services:
     command:
       - python
       - -m
-      - orchestrator
+      - mtasp.app.orchestrator
       - --run-dir
       - /runs/${MTASP_RUN:-compose}
       - --run-id

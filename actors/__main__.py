@@ -1,4 +1,4 @@
-"""``python -m actors --port P --model-registry URL``: serve the MT-ASP actors until SIGINT/SIGTERM."""
+"""``python -m mtasp.app.actors --port P --model-registry URL``: serve the MT-ASP actors until SIGTERM."""
 
 from __future__ import annotations
 
@@ -8,12 +8,13 @@ import sys
 import cogment
 import torch
 
-from actors.service import ActorService
-from mtasp.cogment_sdk import configure_logging, make_context, run_service, serve_service
+from mtasp.sdk.context import configure_logging, make_context, run_service, serve_service
+
+from .service import ActorService
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m actors", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m mtasp.app.actors", description=__doc__.splitlines()[0])
     parser.add_argument("--port", type=int, default=9003, help="the port to serve on (default 9003)")
     parser.add_argument("--model-registry", required=True, metavar="URL",
                         help="the model registry the actors follow, e.g. grpc://127.0.0.1:9002")

@@ -16,13 +16,13 @@ import cogment
 import numpy as np
 from cogment.actor import ActorSession
 
-from mtasp import codec
-from mtasp.cogment_sdk import Offload
 from mtasp.config.algorithm import NetworkConfig
 from mtasp.config.base import from_dict
-from mtasp.model_sync import PolicyStore
+from mtasp.sdk.context import Offload
+from mtasp.sdk.model_sync import PolicyStore
 from mtasp.spec import pb
-from mtasp.tasks.registry import task_spec
+from mtasp.tasks.catalog import task_spec
+from mtasp.trial import codec
 
 log = logging.getLogger("mtasp.actors")
 ROLES = ("teacher", "student", "intern")

@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from mtasp.config.run import load_run_config  # noqa: E402
-from mtasp.metrics import read_table  # noqa: E402
+from mtasp.run.metrics import read_table  # noqa: E402
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -42,7 +42,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def in_process(overrides: list[str], preset: str) -> dict:
-    from mtasp.algorithm import run_algorithm1
+    from mtasp.learning.loop import run_algorithm1
 
     config = load_run_config(preset, None, overrides).algorithm()
     started = time.perf_counter()

@@ -43,7 +43,7 @@ TARGET = 0.9
 def run_one(label: str, seed: int, args: argparse.Namespace) -> list[dict]:
     import torch
 
-    from mtasp.algorithm import run_algorithm1
+    from mtasp.learning.loop import run_algorithm1
 
     torch.set_num_threads(1)  # one process per core (--jobs)
     overrides = ["task=fetch-reach", f"seed={seed}", "curriculum.episodes=100000",

@@ -1,16 +1,18 @@
-"""``python -m environment --port P``: serve the MT-ASP environment until SIGINT/SIGTERM."""
+"""``python -m mtasp.app.environment --port P``: serve the MT-ASP environment until SIGINT/SIGTERM."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from environment.service import EnvironmentService
-from mtasp.cogment_sdk import configure_logging, make_context, run_service, serve_service
+from mtasp.sdk.context import configure_logging, make_context, run_service, serve_service
+
+from .service import EnvironmentService
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m environment", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m mtasp.app.environment",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--port", type=int, default=9001, help="the port to serve on (default 9001)")
     parser.add_argument("--workers", type=int, default=2,
                         help="threads that step the simulators (default 2)")

@@ -1,13 +1,13 @@
-"""The environment implementation: drives a :class:`~mtasp.turn.TurnMachine` per trial.
+"""The environment implementation: drives a :class:`~mtasp.trial.turn.TurnMachine` per trial.
 
 Every tick it sends one observation to all actors, takes the action of the actor whose
 phase it is, and steps the task on a worker thread (so the event loop keeps serving the
 other trials). At the end it sends R_T, R_S and the intern's reward as Cogment rewards
-and the :class:`~mtasp.turn.TurnOutcome` on the final observation. Anything that goes
+and the :class:`~mtasp.trial.turn.TurnOutcome` on the final observation. Anything that goes
 wrong in a trial (a bad config, a bad action, a simulator error) ends that trial with an
 outcome whose ``error`` says what, which the trainer and the launcher report. An optional
 learner (a client intern, ``docs/interns.md``) whose action the orchestrator marks unavailable
-leaves the turn (:meth:`~mtasp.turn.TurnMachine.leave`) and the trial goes on without it.
+leaves the turn (:meth:`~mtasp.trial.turn.TurnMachine.leave`) and the trial goes on without it.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import logging
 import cogment
 from cogment.environment import EnvironmentSession
 
-from mtasp import codec
-from mtasp.cogment_sdk import Offload
+from mtasp.sdk.context import Offload
 from mtasp.spec import pb
-from mtasp.task_pool import TaskPool
-from mtasp.turn import LEARNERS, Tick, TurnMachine
+from mtasp.tasks.pool import TaskPool
+from mtasp.trial import codec
+from mtasp.trial.turn import LEARNERS, Tick, TurnMachine
 
 log = logging.getLogger("mtasp.environment")
 

@@ -15,11 +15,11 @@ from mtasp.errors import UserError
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "services": ("mtasp.services.cli", "run one of the embedded Cogment services"),
+    "services": ("mtasp.commands.services", "run one of the embedded Cogment services"),
     "train": ("mtasp.commands.train", "train MT-ASP on the Cogment stack (embedded by default)"),
     "eval": ("mtasp.commands.evaluate", "success rate on random goals of a run's saved weights"),
     "plot": ("mtasp.commands.plot", "draw a run's success and coverage plot (plot.png)"),
-    "local": ("mtasp.algorithm", "run Algorithm 1 (or a baseline) in one process, without Cogment"),
+    "local": ("mtasp.learning.loop", "run Algorithm 1 (or a baseline) in one process, without Cogment"),
     "intern": ("mtasp.commands.intern", "attach a live intern (a client actor) to a running training run"),
 }
 

@@ -1,4 +1,4 @@
-"""``python -m orchestrator``: run a training run's trials against running services.
+"""``python -m mtasp.app.orchestrator``: run a training run's trials against running services.
 
 Reads ``RUN/config.yaml``; writes ``RUN/launcher_stats.json`` at the end (also after an
 error or Ctrl-C). Exit status: 0 done, 2 a user error (printed in one line), 130 Ctrl-C.
@@ -17,14 +17,16 @@ from mtasp.atomic import atomic_write
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
-from orchestrator.launcher import Launcher
-from orchestrator.trials import Endpoints
+
+from .launcher import Launcher
+from .trials import Endpoints
 
 STATS_FILE = "launcher_stats.json"
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m orchestrator", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m mtasp.app.orchestrator",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--run-dir", required=True, type=Path, help="the run folder (holds config.yaml)")
     parser.add_argument("--run-id", required=True, help="the run's id, as given to the trainer")
     for name, what in (("orchestrator", "the Cogment orchestrator's lifecycle endpoint"),

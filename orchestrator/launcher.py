@@ -2,7 +2,7 @@
 
 For each episode ``e``: start its ``N * m`` training trials (after the evaluation round
 that is due, if any), keeping ``P`` trials in flight; wait for them all to end; then wait
-for the trainer's :class:`~mtasp.model_sync.Announcement` of episode ``e + 1`` (the student
+for the trainer's :class:`~mtasp.sdk.model_sync.Announcement` of episode ``e + 1`` (the student
 version it publishes after updating every agent). Trials of episode ``e + 1`` ask their
 actors for at least the weights that announcement names. A final evaluation round runs
 after the last episode.
@@ -13,7 +13,7 @@ refuses, or an error the trainer announces (a failed trial) stops the run with a
 :class:`~mtasp.errors.UserError` naming it. Ctrl-C terminates the trials in flight.
 
 Lost trials are retried: a trial that the orchestrator hard-ended because a service went
-away (the trainer reports it, :mod:`mtasp.trial_reports`) is logged, counted in the stats,
+away (the trainer reports it, :mod:`mtasp.trial.reports`) is logged, counted in the stats,
 noted on the progress bar, and started again as ``TRIAL-rK`` after a backoff
 (``launcher.trial_retries`` times at most, waiting ``launcher.retry_backoff_s`` doubled each
 time). A resumed run (``mtasp train --resume``) starts at the episode the trainer announces.
@@ -44,11 +44,12 @@ from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.intern.lease import intern_attached
 from mtasp.intern.offline import load_replay, replay_trials
-from mtasp.model_sync import ANNOUNCING_AGENT, Announcement, model_id
-from mtasp.schedule import TrialPlan, evaluation_due, evaluation_trials, training_trials
-from mtasp.tasks.registry import task_spec
-from mtasp.trial_reports import LostTrial, ReportFollower, evaluation_key
-from orchestrator.trials import Endpoints, trial_parameters
+from mtasp.sdk.model_sync import ANNOUNCING_AGENT, Announcement, model_id
+from mtasp.tasks.catalog import task_spec
+from mtasp.trial.plan import TrialPlan, evaluation_due, evaluation_trials, training_trials
+from mtasp.trial.reports import LostTrial, ReportFollower, evaluation_key
+
+from .trials import Endpoints, trial_parameters
 
 log = logging.getLogger("mtasp.launcher")
 MAX_BACKOFF_S = 30.0
@@ -400,7 +401,7 @@ def _cog_settings():
 
 async def check_endpoints(endpoints: Endpoints, timeout_s: float = 10.0) -> None:
     """Fail fast, naming the service, when one of the run's services does not answer."""
-    from mtasp.cogment_sdk import check_reachable
+    from mtasp.sdk.context import check_reachable
 
     names = {"orchestrator": endpoints.orchestrator, "model registry": endpoints.model_registry,
              "environment service": endpoints.environment, "actor service": endpoints.actors,

@@ -1,4 +1,4 @@
-"""Trial parameters: a :class:`~mtasp.schedule.TrialPlan` -> ``cogment.TrialParameters``.
+"""Trial parameters: a :class:`~mtasp.trial.plan.TrialPlan` -> ``cogment.TrialParameters``.
 
 Every trial names its services by explicit ``grpc://`` endpoints (no Directory): the
 environment, each actor and the datalog (the trainer).
@@ -11,16 +11,16 @@ from dataclasses import dataclass
 
 import cogment
 
-from mtasp import codec
 from mtasp.config.base import to_dict
 from mtasp.config.run import RunConfig
 from mtasp.learning.learner import teacher_name
 from mtasp.learning.rewards import RewardTable
-from mtasp.model_sync import Announcement, model_id
-from mtasp.schedule import TrialPlan
+from mtasp.sdk.model_sync import Announcement, model_id
 from mtasp.spec import cog_settings, pb
 from mtasp.tasks.base import TaskSpec
-from mtasp.turn import TurnConfig
+from mtasp.trial import codec
+from mtasp.trial.plan import TrialPlan
+from mtasp.trial.turn import TurnConfig
 
 ENVIRONMENT_NAME = "env"
 CLIENT_ENDPOINT = "cogment://client"

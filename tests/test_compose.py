@@ -324,7 +324,7 @@ def test_image_installs_what_make_setup_installs() -> None:
     assert re.search(r"^torch==\S+$", (REPO / "requirements.txt").read_text(), re.M)
     cogment_pin = re.search(r"cogment==[\d.]+", (REPO / "Makefile").read_text()).group(0)
     assert f"--no-deps --ignore-requires-python {cogment_pin}" in dockerfile
-    assert "MTASP_BIND_HOST=0.0.0.0" in dockerfile and "python -m mtasp.build_spec" in dockerfile
+    assert "MTASP_BIND_HOST=0.0.0.0" in dockerfile and "python -m mtasp.spec.build" in dockerfile
     ignored = [line.strip() for line in (REPO / ".dockerignore").read_text().splitlines()
                if line.strip() and not line.startswith("#")]
     needed = ["requirements.txt", "pyproject.toml", "cogment.yaml", "protos/mtasp.proto",

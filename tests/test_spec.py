@@ -4,7 +4,7 @@ import shutil
 
 import pytest
 
-from mtasp import build_spec
+from mtasp.spec import build as build_spec
 
 
 def test_generated_spec_is_fresh():

@@ -1,4 +1,4 @@
-"""``python -m trainer --run-dir RUN --run-id ID --port P --model-registry URL``: serve until SIGTERM.
+"""``python -m mtasp.app.trainer --run-dir RUN --run-id ID --port P --model-registry URL``: serve.
 
 On SIGINT/SIGTERM the trainer lets the trials still streaming finish (bounded), then
 writes its final weights, stats and plot, and exits. With ``--resume`` it continues a killed
@@ -18,20 +18,21 @@ from pathlib import Path
 
 import cogment
 
-from mtasp.cogment_sdk import check_reachable, configure_logging, make_context, serve_registered
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
-from mtasp.model_sync import already_published, publish_weights
-from mtasp.training import TrainerCore
-from mtasp.trial_reports import publish_report
-from trainer.service import TrainerService
+from mtasp.run.core import TrainerCore
+from mtasp.sdk.context import check_reachable, configure_logging, make_context, serve_registered
+from mtasp.sdk.model_sync import already_published, publish_weights
+from mtasp.trial.reports import publish_report
+
+from .service import TrainerService
 
 LOCK_POLL_S = 0.1
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m trainer", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m mtasp.app.trainer", description=__doc__.splitlines()[0])
     parser.add_argument("--run-dir", required=True, type=Path, help="the run folder (holds config.yaml)")
     parser.add_argument("--run-id", required=True, help="the run's id (prefix of its registry models)")
     parser.add_argument("--port", type=int, default=9004, help="the datalog port to serve on (default 9004)")

@@ -8,12 +8,12 @@ import logging
 import cogment
 from cogment.datalog import DatalogSession
 
-from mtasp import codec
-from mtasp.codec import CodecError
-from mtasp.samples import RecordError, TrialRecorder
+from mtasp.run.core import TrainerCore
 from mtasp.spec import pb
-from mtasp.training import TrainerCore
-from mtasp.trial_reports import LostTrial, termination_reason
+from mtasp.trial import codec
+from mtasp.trial.codec import CodecError
+from mtasp.trial.record import RecordError, TrialRecorder
+from mtasp.trial.reports import LostTrial, termination_reason
 
 log = logging.getLogger("mtasp.trainer")
 

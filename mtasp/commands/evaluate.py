@@ -17,7 +17,7 @@ import numpy as np
 from mtasp.config.base import from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
-from mtasp.training import CHECKPOINT_DIR
+from mtasp.run.core import CHECKPOINT_DIR
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,11 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mtasp.algorithm import evaluate
     from mtasp.learning.learner import MTASPLearner
+    from mtasp.learning.loop import evaluate
     from mtasp.learning.policy import Policy
-    from mtasp.schedule import evaluation_seeds
-    from mtasp.tasks.registry import make_task
+    from mtasp.tasks.catalog import make_task
+    from mtasp.trial.plan import evaluation_seeds
 
     config = load_finished_run(args.run_dir)
     episodes = args.episodes or config.curriculum.eval_episodes

@@ -29,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mtasp.cogment_sdk import configure_logging
     from mtasp.intern.live import InternRun, LiveIntern
+    from mtasp.sdk.context import configure_logging
 
     for flag, url in (("--orchestrator", args.orchestrator), ("--model-registry", args.model_registry)):
         if url is not None and not valid_endpoint(url):

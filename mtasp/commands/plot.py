@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from mtasp.errors import UserError
-from mtasp.plotting import plot_run
+from mtasp.run.plots import plot_run
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -24,10 +24,10 @@ from mtasp.commands.common import add_config_arguments, config_from_args
 from mtasp.config.base import from_dict, read_file, to_dict
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
-from mtasp.metrics import read_table
-from mtasp.resume import plan_resume
-from mtasp.stack import Stack, die_with_parent
-from mtasp.supervisor import SERVICE_LOST, supervise
+from mtasp.run.metrics import read_table
+from mtasp.run.resume import plan_resume
+from mtasp.stack.processes import Stack, die_with_parent
+from mtasp.stack.supervisor import SERVICE_LOST, supervise
 
 ENDPOINT_FLAGS = ("orchestrator", "model_registry", "environment", "actors", "datalog")
 LAUNCHER_GRACE_S = 30.0
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--run-dir is required (the run folder to write)")
     if config.curriculum.mode != "teachers" and not config.replay.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
-                        "no-curriculum baseline in-process (mtasp.algorithm, --baseline no_curriculum)")
+                        "no-curriculum baseline in-process (mtasp.learning.loop, --baseline no_curriculum)")
     run_id = args.run_id or new_run_id()
     prepare_run_dir(args.run_dir, args.overwrite)
     write_run_files(args.run_dir, config, run_id)
@@ -150,7 +150,7 @@ def write_run_files(run_dir: Path, config: RunConfig, run_id: str) -> None:
 
 def run_launcher(stack: Stack, run_dir: Path, run_id: str, urls: dict[str, str], progress: bool) -> int:
     """Run the launcher in the foreground, under supervision; on Ctrl-C let it terminate its trials."""
-    argv = [sys.executable, "-m", "orchestrator", "--run-dir", str(run_dir), "--run-id", run_id,
+    argv = [sys.executable, "-m", "mtasp.app.orchestrator", "--run-dir", str(run_dir), "--run-id", run_id,
             *[arg for name in ENDPOINT_FLAGS for arg in (f"--{name.replace('_', '-')}", urls[name])]]
     if not progress:
         argv.append("--no-progress")

@@ -72,11 +72,11 @@ class ServicesConfig(ConfigBase):
     model_registry: str = ""
     """Endpoint of a running Cogment model registry (v2 API)."""
     environment: str = ""
-    """Endpoint of a running MT-ASP environment service (``python -m environment``)."""
+    """Endpoint of a running MT-ASP environment service (``python -m mtasp.app.environment``)."""
     actors: str = ""
-    """Endpoint of a running MT-ASP actor service (``python -m actors``)."""
+    """Endpoint of a running MT-ASP actor service (``python -m mtasp.app.actors``)."""
     datalog: str = ""
-    """Endpoint of a running MT-ASP trainer (``python -m trainer``), the trials' datalog."""
+    """Endpoint of a running MT-ASP trainer (``python -m mtasp.app.trainer``), the trials' datalog."""
     environment_workers: int = 2
     """Threads the environment service steps simulators on (trials keep moving meanwhile)."""
     actor_workers: int = 2
@@ -152,7 +152,7 @@ class RunConfig(MTASPConfig):
 
     def validate(self) -> None:
         super().validate()
-        from mtasp.tasks.registry import TASK_NAMES
+        from mtasp.tasks.catalog import TASK_NAMES
 
         if self.task not in TASK_NAMES:
             self.fail("task", f"unknown task '{self.task}'; known tasks: {', '.join(sorted(TASK_NAMES))}")

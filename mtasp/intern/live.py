@@ -9,13 +9,13 @@ that carry the slot (trial property ``intern``), and joins each one with
 In a trial it answers every tick (an idle action outside its phase) and plays the intern
 phase: from s0, towards the teacher's goal, with its own latest policy and exploration
 noise. It sees the teachers' goals, never their actions. It rebuilds its own attempt from
-the observations with the trainer's :class:`~mtasp.samples.TrialRecorder` (its phase only)
+the observations with the trainer's :class:`~mtasp.trial.record.TrialRecorder` (its phase only)
 and learns from it in this process with the learner's intern agent: the student's
 architecture and RL loss, no BC, no demonstrations, ``student_updates_per_episode`` updates
 per ``N * m`` attempts (the student's budget per goal).
 
 Whenever the run writes an evaluation row, the intern scores its current policy in-process
-on the same start states and goals (``mtasp.schedule.evaluation_seeds``) and adds a row to
+on the same start states and goals (``mtasp.trial.plan.evaluation_seeds``) and adds a row to
 ``RUN_DIR/intern/eval.csv`` next to the student's rate; ``RUN_DIR/intern/plot.png`` draws both.
 Its weights go to ``RUN_DIR/intern/checkpoint/`` (safetensors) after every update round, its
 counters to ``stats.json``; an intern attached later resumes from that checkpoint (weights and
@@ -42,9 +42,7 @@ import grpc
 import numpy as np
 from cogment.actor import ActorSession
 
-from mtasp import codec
 from mtasp.atomic import atomic_write
-from mtasp.cogment_sdk import Offload, check_reachable
 from mtasp.config.algorithm import MTASPConfig
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
@@ -52,14 +50,16 @@ from mtasp.errors import UserError
 from mtasp.intern.lease import INTERN_DIR, REFRESH_S, release_lease, write_lease
 from mtasp.learning.learner import MTASPLearner
 from mtasp.learning.policy import Policy
-from mtasp.metrics import MetricsLog, read_table
-from mtasp.model_sync import model_id
-from mtasp.plotting import plot_run
-from mtasp.rollout import Rollout
-from mtasp.samples import RecordError, TrialRecorder
+from mtasp.run.metrics import MetricsLog, read_table
+from mtasp.run.plots import plot_run
+from mtasp.sdk.context import Offload, check_reachable
+from mtasp.sdk.model_sync import model_id
 from mtasp.spec import pb
 from mtasp.tasks.base import TaskObservation
-from mtasp.tasks.registry import task_spec
+from mtasp.tasks.catalog import task_spec
+from mtasp.trial import codec
+from mtasp.trial.record import RecordError, TrialRecorder
+from mtasp.trial.rollout import Rollout
 
 log = logging.getLogger("mtasp.intern")
 STATS_FILE = "stats.json"
@@ -193,9 +193,9 @@ class InternLearner:
         return await self.thread(self._observe, rollout)
 
     def _evaluate(self) -> float:
-        from mtasp.algorithm import evaluate
-        from mtasp.schedule import evaluation_seeds
-        from mtasp.tasks.registry import make_task
+        from mtasp.learning.loop import evaluate
+        from mtasp.tasks.catalog import make_task
+        from mtasp.trial.plan import evaluation_seeds
 
         if self._task is None:
             self._task = make_task(self.run.config.task)

@@ -2,7 +2,7 @@
 
 ``mtasp train --from-goals RUN_DIR [--run-dir NEW]`` writes a run whose config has
 ``replay.goals`` = ``RUN_DIR/goals.jsonl`` and ``curriculum.mode`` = ``none``. Its training
-trials are replay trials (:mod:`mtasp.turn`): each restores a recorded s0 bit for bit and
+trials are replay trials (:mod:`mtasp.trial.turn`): each restores a recorded s0 bit for bit and
 sets the recorded goal, and the new student attempts it. Episode ``e`` of the new run
 replays the valid goals of the ``e``-th recorded episode that has any, in recorded order
 (trial order within the episode); invalid goals are skipped, as the student skipped them.
@@ -18,8 +18,8 @@ from pathlib import Path
 from mtasp.config.base import ConfigError, apply_overrides, from_dict, read_file, to_dict
 from mtasp.config.run import RunConfig, load_run_config
 from mtasp.errors import UserError
-from mtasp.goal_dataset import FILE_NAME, GoalRecord, read_goal_dataset
-from mtasp.schedule import TrialPlan, derive_seed
+from mtasp.run.goal_dataset import FILE_NAME, GoalRecord, read_goal_dataset
+from mtasp.trial.plan import TrialPlan, derive_seed
 
 _REPLAY_STREAM = 3  # seeds of replay trials (only their actors' noise uses them)
 

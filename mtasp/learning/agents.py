@@ -1,6 +1,6 @@
 """One learning agent (its TD3 learner and its replay buffer), and phases -> transitions.
 
-Transitions are built from a :class:`~mtasp.rollout.Phase` with every reward derived here,
+Transitions are built from a :class:`~mtasp.trial.rollout.Phase` with every reward derived here,
 from the goals (``mtasp.learning.rewards``):
 
 * :func:`teacher_transitions`: R_T on the teacher's last step only, which is terminal;
@@ -31,8 +31,8 @@ from mtasp.learning.networks import ActionScaler, is_goal_conditioned, make_netw
 from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn
 from mtasp.learning.td3 import TD3, TensorBatch
-from mtasp.rollout import Phase
 from mtasp.tasks.base import TaskSpec
+from mtasp.trial.rollout import Phase
 
 
 def _phase_transitions(phase: Phase, index: np.ndarray, scaler: ActionScaler, teacher: int,

@@ -1,7 +1,7 @@
 """The MT-ASP learner: N teachers, the student, and (optionally) the intern, fed by rollouts.
 
-The same object serves the in-process loop (``mtasp.algorithm``) and the distributed
-trainer: both hand it :class:`~mtasp.rollout.Rollout` records (:meth:`MTASPLearner.observe`),
+The same object serves the in-process loop (``mtasp.learning.loop``) and the distributed
+trainer: both hand it :class:`~mtasp.trial.rollout.Rollout` records (:meth:`MTASPLearner.observe`),
 call :meth:`MTASPLearner.update` once per episode (Algorithm 1, lines 8-11), and publish
 :meth:`MTASPLearner.policy_bytes` to the actors.
 
@@ -29,8 +29,8 @@ from mtasp.learning.policy import policy_metadata
 from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn, make_success_fn
 from mtasp.learning.td3 import TensorBatch
-from mtasp.rollout import Phase, Rollout
 from mtasp.tasks.base import TaskSpec
+from mtasp.trial.rollout import Phase, Rollout
 
 
 def teacher_name(index: int) -> str:

@@ -1,6 +1,6 @@
 """Occupancy maps as the learner stores them (bit-packed) and as its networks see them (pooled).
 
-A :class:`~mtasp.rollout.Phase` carries the car and obstacle channels bit-packed along the
+A :class:`~mtasp.trial.rollout.Phase` carries the car and obstacle channels bit-packed along the
 last axis, each channel on whole bytes (``mtasp.tasks.occupancy``: ``uint8[..., 2 * ceil(H * W / 8)]``);
 the goal channel is a pure function of the
 desired goal (``spec.map_grid.disk(goal)``), so it is never stored: relabelling a transition

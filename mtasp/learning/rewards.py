@@ -62,6 +62,6 @@ def make_success_fn(spec: TaskSpec) -> SuccessFn:
     keeps its ``is_success``; a learner without a simulator installed passes its own
     function instead.
     """
-    from mtasp.tasks.registry import make_task
+    from mtasp.tasks.catalog import make_task
 
     return make_task(spec.name).is_success

@@ -1,18 +1,31 @@
-"""The generated Cogment spec of MT-ASP.
+"""The Cogment spec of MT-ASP: its generator (:mod:`mtasp.spec.build`) and what it generates.
 
 ``from mtasp.spec import cog_settings, pb`` gives the ``cog_settings`` module the
-Cogment SDK needs and the protobuf messages of ``protos/mtasp.proto``.
+Cogment SDK needs and the protobuf messages of ``protos/mtasp.proto``. They load on first
+use, after a staleness check, so that the generator itself (``python -m mtasp.spec.build``)
+imports even when the generated files are missing or stale.
 """
 
-from mtasp.build_spec import is_stale
+from __future__ import annotations
 
-if is_stale():
-    raise ImportError(
-        "The generated Cogment spec in mtasp/spec/generated/ is missing or stale: "
-        "run `make spec` (python -m mtasp.build_spec)."
-    )
+import importlib
+from types import ModuleType
 
-from mtasp.spec.generated import cog_settings  # noqa: E402
-from mtasp.spec.generated import mtasp_pb2 as pb  # noqa: E402
+_GENERATED = {"cog_settings": "mtasp.spec.generated.cog_settings", "pb": "mtasp.spec.generated.mtasp_pb2"}
 
 __all__ = ["cog_settings", "pb"]
+
+
+def __getattr__(name: str) -> ModuleType:
+    if name not in _GENERATED:
+        raise AttributeError(f"module 'mtasp.spec' has no attribute {name!r}")
+    from mtasp.spec.build import is_stale
+
+    if is_stale():
+        raise ImportError(
+            "The generated Cogment spec in mtasp/spec/generated/ is missing or stale: "
+            "run `make spec` (python -m mtasp.spec.build)."
+        )
+    module = importlib.import_module(_GENERATED[name])
+    globals()[name] = module
+    return module

@@ -16,7 +16,7 @@ from mtasp.tasks.base import (
     TaskObservation,
     TaskSpec,
 )
-from mtasp.tasks.registry import TASK_NAMES, make_task, task_spec
+from mtasp.tasks.catalog import TASK_NAMES, make_task, task_spec
 
 __all__ = [
     "ArraySpec", "CoverageGrid", "GoalTask", "GoalValidity", "InvalidActionError", "MapGrid",

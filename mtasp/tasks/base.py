@@ -1,7 +1,7 @@
 """The goal-task interface every MT-ASP task implements.
 
 A *goal task* is a resettable, restorable, goal-conditioned world. The in-process
-Algorithm 1 loop (``mtasp.algorithm``) and the Cogment environment service both drive
+Algorithm 1 loop (``mtasp.learning.loop``) and the Cogment environment service both drive
 tasks only through this interface:
 
 1. ``s0 = task.reset(seed)`` samples a start state and returns an exact snapshot.

@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mtasp.tasks.base import ArraySpec, GoalTask, StartState
-from mtasp.tasks.registry import make_task
+from mtasp.tasks.catalog import make_task
 
 GYM_IDS: dict[str, str] = {
     "MTASP/DrivingBlock-v0": "driving-block",

@@ -98,7 +98,7 @@ def test_kill_9_of_the_trainer_and_of_mtasp_train_then_resume_loses_and_duplicat
     assert code == 0, stderr + "\n".join((run_dir / "logs" / "datalog.log").read_text().splitlines()[-30:])
     assert len(json.loads((run_dir / "run.json").read_text())["resumed"]) == 2
 
-    from mtasp.goal_dataset import read_goal_dataset
+    from mtasp.run.goal_dataset import read_goal_dataset
 
     goals = read_goal_dataset(run_dir)
     per_turn = Counter((g.episode, g.teacher) for g in goals)
@@ -138,7 +138,7 @@ def test_kill_9_of_the_actor_service_is_restarted_and_its_lost_trials_retried(tm
     # The run is whole: every episode once, every goal once.
     assert [int(r["episode"]) for r in rows(run_dir / "metrics.csv")] == list(range(1, EPISODES + 1))
     assert all(int(r["trials"]) == TEACHERS * GOALS for r in rows(run_dir / "metrics.csv"))
-    from mtasp.goal_dataset import read_goal_dataset
+    from mtasp.run.goal_dataset import read_goal_dataset
 
     goals = read_goal_dataset(run_dir)
     assert Counter((g.episode, g.teacher) for g in goals) == {(e, k): GOALS for e in range(EPISODES)

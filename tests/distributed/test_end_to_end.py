@@ -72,7 +72,7 @@ def test_the_run_folder_has_config_metrics_plot_weights_and_goals(finished_run: 
     assert [int(r["episode"]) for r in evals] == [0, 2, 3]
     assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in evals)
 
-    from mtasp.goal_dataset import read_goal_dataset
+    from mtasp.run.goal_dataset import read_goal_dataset
 
     goals = read_goal_dataset(finished_run)
     assert len(goals) == EPISODES * TEACHERS * GOALS

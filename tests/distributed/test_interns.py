@@ -20,10 +20,10 @@ import yaml
 
 from mtasp.config.base import to_dict
 from mtasp.config.run import load_run_config
-from mtasp.goal_dataset import GoalDatasetWriter, GoalRecord
 from mtasp.intern import lease
 from mtasp.intern.offline import replay_episodes
-from mtasp.turn import TurnConfig, TurnMachine
+from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
+from mtasp.trial.turn import TurnConfig, TurnMachine
 from tests.distributed.test_end_to_end import QUICK, mtasp, rows
 from tests.helpers.services import REPO, wait_until
 
@@ -93,7 +93,7 @@ def test_the_lease_is_fresh_until_its_ttl_and_only_for_its_run(tmp_path: Path):
 def _write_dataset(run_dir: Path, episodes: int, per_episode: int, overrides: list[str],
                    task_name: str = "fetch-reach", invalid_every: int = 0) -> Path:
     """A run folder holding a config and a goal dataset of random valid goals from real s0."""
-    from mtasp.tasks.registry import make_task
+    from mtasp.tasks.catalog import make_task
 
     run_dir.mkdir(parents=True, exist_ok=True)
     config = load_run_config("fetch-reach-quick", None, overrides)
@@ -111,7 +111,7 @@ def _write_dataset(run_dir: Path, episodes: int, per_episode: int, overrides: li
 
 
 def test_replay_episodes_keep_the_recorded_order_and_skip_invalid_goals(tmp_path: Path):
-    from mtasp.goal_dataset import read_goal_dataset
+    from mtasp.run.goal_dataset import read_goal_dataset
 
     source = _write_dataset(tmp_path / "src", episodes=3, per_episode=3, overrides=[], invalid_every=3)
     episodes = replay_episodes(read_goal_dataset(source))

@@ -63,7 +63,8 @@ def test_an_unreachable_orchestrator_is_named(tmp_path: Path):
     urls = [f"grpc://127.0.0.1:{free_port()}" for _ in range(5)]
     flags = ["--orchestrator", "--model-registry", "--environment", "--actors", "--datalog"]
     argv = [arg for flag, url in zip(flags, urls, strict=True) for arg in (flag, url)]
-    result = run("-m", "orchestrator", "--run-dir", str(tmp_path), "--run-id", "r1", "--no-progress", *argv)
+    result = run("-m", "mtasp.app.orchestrator", "--run-dir", str(tmp_path), "--run-id", "r1",
+                 "--no-progress", *argv)
     assert_one_line_error(result, f"cannot reach the orchestrator at {urls[0]}")
 
 
@@ -71,7 +72,8 @@ def test_an_unreachable_model_registry_is_named(tmp_path: Path):
     config = load_run_config("fetch-reach-quick")
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(to_dict(config)))
     url = f"grpc://127.0.0.1:{free_port()}"
-    result = run("-m", "trainer", "--run-dir", str(tmp_path), "--run-id", "r1", "--port", str(free_port()),
+    result = run("-m", "mtasp.app.trainer", "--run-dir", str(tmp_path), "--run-id", "r1",
+                 "--port", str(free_port()),
                  "--model-registry", url, "--connect-timeout", "1")
     assert_one_line_error(result, f"cannot reach the model registry at {url}")
 

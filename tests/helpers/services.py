@@ -14,8 +14,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from mtasp.stack import free_port as free_port  # re-exported: the tests take it from here
-from mtasp.stack import terminate
+from mtasp.stack.processes import free_port as free_port  # re-exported: the tests take it from here
+from mtasp.stack.processes import terminate
 
 REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = REPO / ".venv" / "bin"

@@ -7,7 +7,6 @@ import dataclasses
 
 import pytest
 
-from mtasp.algorithm import run_algorithm1
 from mtasp.config import (
     BufferConfig,
     ConfigError,
@@ -24,6 +23,7 @@ from mtasp.config import (
     save_config,
     to_dict,
 )
+from mtasp.learning.loop import run_algorithm1
 from tests.learning.conftest import tiny_config
 from tests.learning.toy import ToyTask
 

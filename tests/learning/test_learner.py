@@ -10,9 +10,9 @@ import pytest
 import safetensors.torch
 import torch
 
-from mtasp.algorithm import baseline_config, collect_rollout, evaluate, run_algorithm1
 from mtasp.learning import weights
 from mtasp.learning.learner import MTASPLearner
+from mtasp.learning.loop import baseline_config, collect_rollout, evaluate, run_algorithm1
 from mtasp.learning.policy import Policy
 from tests.learning.conftest import tiny_config
 from tests.learning.toy import ToyTask

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import pytest
 
-from mtasp.algorithm import baseline_config, run_algorithm1
 from mtasp.config import MTASPConfig, load_config
+from mtasp.learning.loop import baseline_config, run_algorithm1
 
 pytest.importorskip("gymnasium_robotics")
 

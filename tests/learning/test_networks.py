@@ -109,9 +109,9 @@ def test_policy_bytes_round_trip_with_version() -> None:
 def test_actor_and_learner_see_the_same_map_input() -> None:
     """Policy.act's input for an observation == the learner's input for the stored transition,
     through the pooled-map cache and without it."""
-    from mtasp.algorithm import collect_rollout
     from mtasp.config import MTASPConfig, load_config
     from mtasp.learning.learner import MTASPLearner
+    from mtasp.learning.loop import collect_rollout
     from mtasp.learning.policy import observation_inputs
 
     task = ToyTask(with_map=True)

@@ -9,7 +9,7 @@ from mtasp.config import ConfigError, CurriculumConfig
 from mtasp.learning.agents import future_hindsight, goal_transitions, teacher_transitions
 from mtasp.learning.networks import ActionScaler
 from mtasp.learning.rewards import RewardTable
-from mtasp.rollout import Phase
+from mtasp.trial.rollout import Phase
 from tests.learning.toy import ToyTask, toy_spec
 
 TABLE = RewardTable(alpha=1.0, beta=5.0, gamma=3.0)

@@ -1,0 +1,125 @@
+"""``mtasp services model_registry``, with the flags and environment variables of the official one.
+
+Each setting comes from its flag, else from the official environment variable, else from the
+official default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+from mtasp.embedded.model_registry.server import (
+    DEFAULT_SENT_VERSION_CHUNK_SIZE,
+    MAX_SENT_VERSION_CHUNK_SIZE,
+    RegistryOptions,
+    serve,
+)
+from mtasp.embedded.model_registry.storage import ArchiveError
+from mtasp.errors import UserError
+
+T = TypeVar("T")
+
+# setting -> (environment variable of the official registry, default)
+SETTINGS: dict[str, tuple[str, object]] = {
+    "port": ("COGMENT_MODEL_REGISTRY_PORT", 9002),
+    "archive_dir": ("COGMENT_MODEL_REGISTRY_ARCHIVE_DIR", ".cogment/model_registry"),
+    "cache_max_items": ("COGMENT_MODEL_REGISTRY_VERSION_CACHE_MAX_ITEMS", 100),
+    "sent_version_chunk_size": ("COGMENT_MODEL_REGISTRY_SENT_MODEL_VERSION_DATA_CHUNK_SIZE",
+                                DEFAULT_SENT_VERSION_CHUNK_SIZE),
+    "grpc_reflection": ("COGMENT_MODEL_REGISTRY_GRPC_REFLECTION", False),
+    "log_level": ("COGMENT_LOG_LEVEL", "info"),
+}
+
+LOG_LEVELS = {"trace": logging.DEBUG, "debug": logging.DEBUG, "info": logging.INFO,
+              "warning": logging.WARNING, "error": logging.ERROR, "off": logging.CRITICAL + 1}
+
+
+def _help(text: str, setting: str) -> str:
+    env, default = SETTINGS[setting]
+    return f"{text} (env {env}, default {default})"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the flags; defaults are None so that the environment can fill them in ``run``."""
+    parser.add_argument("--port", type=int, help=_help("the port to listen on, 0 for any free one", "port"))
+    parser.add_argument("--archive_dir", help=_help("the folder of the archived (stored) versions, created"
+                                                    " if missing", "archive_dir"))
+    parser.add_argument("--cache_max_items", type=int,
+                        help=_help("how many versions the memory cache holds before evicting the least"
+                                   " recently used; published versions live only there", "cache_max_items"))
+    parser.add_argument("--sent_version_chunk_size", type=int,
+                        help=_help(f"the size in bytes of the data chunks sent to clients, at most"
+                                   f" {MAX_SENT_VERSION_CHUNK_SIZE}", "sent_version_chunk_size"))
+    parser.add_argument("--grpc_reflection", action="store_true", default=None,
+                        help=_help("serve gRPC reflection", "grpc_reflection"))
+    parser.add_argument("--log_level", choices=sorted(LOG_LEVELS), help=_help("the log level", "log_level"))
+
+
+def _setting(args: argparse.Namespace, name: str, parse: Callable[[str], T]) -> T:
+    value = getattr(args, name)
+    if value is not None:
+        return value
+    env, default = SETTINGS[name]
+    text = os.environ.get(env)
+    if text is None or text == "":
+        return default  # type: ignore[return-value]
+    try:
+        return parse(text)
+    except ValueError as error:
+        raise UserError(f"environment variable {env}={text!r} is invalid: {error}") from error
+
+
+def _parse_bool(text: str) -> bool:
+    lowered = text.strip().lower()
+    if lowered in ("1", "true", "yes", "on"):
+        return True
+    if lowered in ("0", "false", "no", "off"):
+        return False
+    raise ValueError("expected true or false")
+
+
+def _parse_log_level(text: str) -> str:
+    if text.lower() not in LOG_LEVELS:
+        raise ValueError(f"expected one of {', '.join(sorted(LOG_LEVELS))}")
+    return text.lower()
+
+
+def options_from_args(args: argparse.Namespace) -> RegistryOptions:
+    """Resolve flags, environment and defaults into checked :class:`RegistryOptions`."""
+    options = RegistryOptions(
+        port=_setting(args, "port", int),
+        archive_dir=Path(_setting(args, "archive_dir", str)),
+        cache_max_items=_setting(args, "cache_max_items", int),
+        sent_version_chunk_size=_setting(args, "sent_version_chunk_size", int),
+        grpc_reflection=_setting(args, "grpc_reflection", _parse_bool),
+    )
+    if not 0 <= options.port <= 65535:
+        raise UserError(f"--port must be between 0 and 65535, not {options.port}")
+    if options.cache_max_items < 1:
+        raise UserError(f"--cache_max_items must be at least 1, not {options.cache_max_items}")
+    if not 1 <= options.sent_version_chunk_size <= MAX_SENT_VERSION_CHUNK_SIZE:
+        raise UserError(f"--sent_version_chunk_size must be between 1 and {MAX_SENT_VERSION_CHUNK_SIZE} bytes"
+                        f" (the Cogment SDK receives messages of at most 4 MiB),"
+                        f" not {options.sent_version_chunk_size}")
+    return options
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until SIGINT/SIGTERM; bad settings, archive or port raise :class:`UserError`."""
+    logging.basicConfig(level=LOG_LEVELS[_setting(args, "log_level", _parse_log_level)], stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    options = options_from_args(args)
+    try:
+        asyncio.run(serve(options))
+    except ArchiveError as error:
+        raise UserError(f"model registry archive: {error}") from error
+    except OSError as error:
+        raise UserError(f"model registry: {error}") from error
+    return 0

@@ -1,0 +1,54 @@
+"""``ClientActorSP``: actors that connect to the orchestrator to take a ``cogment://client`` slot."""
+
+from __future__ import annotations
+
+import asyncio
+
+import grpc
+from cogment.api import common_pb2, orchestrator_pb2_grpc
+
+from mtasp.embedded.orchestrator.lifecycle import metadata_values
+from mtasp.embedded.orchestrator.server import Orchestrator, status_reply, version_info
+
+JOIN_TIMEOUT_S = 30.0  # the SDK gives up on its own join after 30 s too
+
+
+class ClientActorServicer(orchestrator_pb2_grpc.ClientActorSPServicer):
+    def __init__(self, orchestrator: Orchestrator) -> None:
+        self._orchestrator = orchestrator
+
+    async def RunTrial(self, request_iterator, context):  # noqa: N802 (gRPC's name)
+        try:
+            trial_ids = metadata_values(context, "trial-id")
+            if len(trial_ids) != 1:
+                raise ValueError("Exactly one 'trial-id' key expected in metadata")
+            trial = self._orchestrator.trials.get(trial_ids[0])
+            if trial is None:
+                raise ValueError("Unknown trial for actor to join")
+            init = await asyncio.wait_for(self._read_init(context), JOIN_TIMEOUT_S)
+            if init is None:
+                return
+            slot = trial.client_slot(init.actor_name, init.actor_class)
+        except (ValueError, TimeoutError) as error:
+            await context.abort(grpc.StatusCode.UNKNOWN, f"ClientActorSP::RunTrial failure: [{error}]")
+        await slot.serve(context)
+
+    @staticmethod
+    async def _read_init(context) -> common_pb2.ActorInitialOutput | None:
+        while True:
+            data = await context.read()
+            if data is grpc.aio.EOF or data.state == common_pb2.END:
+                return None
+            if data.state == common_pb2.HEARTBEAT:
+                await context.write(common_pb2.ActorRunTrialInput(state=common_pb2.HEARTBEAT))
+            elif data.state == common_pb2.NORMAL and data.HasField("init_output"):
+                return data.init_output
+            else:
+                raise ValueError(f"Init data failure [Data [{data.WhichOneof('data')}] received "
+                                 f"before init data]")
+
+    async def Version(self, request, context):  # noqa: N802
+        return version_info()
+
+    async def Status(self, request, context):  # noqa: N802
+        return status_reply(request)

@@ -1,0 +1,294 @@
+"""Algorithm 1 (MT-ASP) in one process, and its baselines, on any registered goal task.
+
+The actor side is :func:`collect_rollout`: it drives the same :class:`~mtasp.trial.turn.TurnMachine`
+as the Cogment environment service, with in-process :class:`~mtasp.learning.policy.Policy`
+objects, and returns the :class:`~mtasp.trial.rollout.Rollout` the learner consumes. The loop is
+:func:`run_algorithm1`:
+
+.. code-block:: text
+
+    for episode in 1..E:
+        for i in 0..N*m-1:  teacher k = i // m sets a goal from a fresh s0;
+                            if valid, the student (and intern) attempt it from s0
+        learner.update()    # the same student update count whatever N
+        every k episodes:   success rate on random goals = successes / evaluation episodes
+
+Baselines (:func:`baseline_config`): ``single_teacher`` (ASP: N = 1, m = N*m) and
+``no_curriculum`` (the student attempts random goals; no teacher plays). Each keeps the
+number of goals per episode, so curves compare at equal budgets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mtasp.config.algorithm import CurriculumConfig, MTASPConfig
+from mtasp.config.base import load_config, save_config
+from mtasp.learning.learner import MTASPLearner, teacher_name
+from mtasp.learning.maps import pack_map
+from mtasp.learning.policy import Policy
+from mtasp.learning.rewards import RewardTable
+from mtasp.tasks.base import GoalTask, TaskObservation
+from mtasp.trial.plan import evaluation_seeds
+from mtasp.trial.rollout import Phase, Rollout
+from mtasp.trial.turn import Role, TurnConfig, TurnMachine, TurnOutcome
+
+BASELINES = ("mtasp", "single_teacher", "no_curriculum")
+
+
+# --------------------------------------------------------------------------- actor side
+
+
+@dataclass
+class _PhaseRecorder:
+    """Observations and actions of one phase, as they happen."""
+
+    observations: list[TaskObservation] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    versions: list[int] = field(default_factory=list)
+
+    def build(self, desired_goal: np.ndarray | None, terminated: bool, truncated: bool) -> Phase:
+        obs = self.observations
+        maps = None
+        if obs[0].occupancy_map is not None:
+            maps = pack_map(np.stack([o.occupancy_map[:2] for o in obs]))
+        return Phase(
+            vectors=np.stack([o.vector for o in obs]).astype(np.float32),
+            achieved_goals=np.stack([o.achieved_goal for o in obs]).astype(np.float32),
+            actions=np.stack(self.actions).astype(np.float32), maps=maps,
+            desired_goal=None if desired_goal is None else np.asarray(desired_goal, np.float32).copy(),
+            terminated=terminated, truncated=truncated,
+            policy_versions=np.asarray(self.versions, dtype=np.int64))
+
+
+def run_turn(task: GoalTask, turn: TurnConfig, policies: dict[str, Policy], explore_sigma: float,
+             rng: np.random.Generator) -> tuple[TurnOutcome, dict[Role, Phase]]:
+    """Play one turn with ``policies`` (role -> Policy); the outcome and each role's phase."""
+    machine = TurnMachine(task, turn)
+    tick = machine.start()
+    recorders: dict[Role, _PhaseRecorder] = {tick.role: _PhaseRecorder([tick.observation])}
+    phases: dict[Role, Phase] = {}
+    while not tick.done:
+        role, policy = tick.role, policies[tick.role]
+        action = policy.act(tick.observation, explore_sigma, rng)
+        recorders[role].actions.append(action)
+        recorders[role].versions.append(policy.version)
+        tick = machine.step(action)
+        if tick.ended is not None:
+            ended = tick.ended
+            recorders[ended.role].observations.append(ended.observation)
+            goal = None if ended.role == "teacher" else machine.outcome.goal
+            phases[ended.role] = recorders[ended.role].build(goal, ended.terminated, ended.truncated)
+            if not tick.done:
+                recorders[tick.role] = _PhaseRecorder([tick.observation])
+        else:
+            recorders[role].observations.append(tick.observation)
+    return machine.outcome, phases
+
+
+def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_policy: Policy,
+                    curriculum: CurriculumConfig, *, seed: int, rng: np.random.Generator,
+                    explore_sigma: float, intern_policy: Policy | None = None,
+                    teacher_index: int = 0, episode: int = 0) -> Rollout:
+    """One training turn. Without a teacher, the student attempts a random goal (no curriculum)."""
+    policies = {"student": student_policy}
+    learners: tuple[Role, ...] = ("student", "intern") if intern_policy is not None else ("student",)
+    if intern_policy is not None:
+        policies["intern"] = intern_policy
+    steps = dict(teacher_steps=curriculum.teacher_steps, student_steps=curriculum.student_steps)
+    rewards = RewardTable.from_config(curriculum, task.spec)
+    if teacher_policy is not None:
+        policies["teacher"] = teacher_policy
+        turn = TurnConfig("train", seed, learners=learners, rewards=rewards, teacher_index=teacher_index,
+                          **steps)
+    else:
+        start = task.reset(seed)
+        turn = TurnConfig("replay", seed, learners=learners, rewards=rewards, replay_start_state=start,
+                          replay_goal=task.sample_random_goal(rng), **steps)
+        teacher_index = -1
+    outcome, phases = run_turn(task, turn, policies, explore_sigma, rng)
+    return Rollout(
+        episode=episode, teacher_index=teacher_index, start_state=outcome.start_state, goal=outcome.goal,
+        goal_valid=outcome.goal_valid, invalid_reason=outcome.invalid_reason,
+        teacher=phases.get("teacher"), student=phases.get("student"), intern=phases.get("intern"),
+        student_success=outcome.success.get("student", False),
+        intern_success=outcome.success.get("intern", False))
+
+
+def evaluate(task: GoalTask, policy: Policy, episodes: int, steps: int, seeds: np.ndarray) -> float:
+    """Success rate of ``policy`` (no exploration) on random goals: successes / ``episodes``."""
+    successes = 0
+    role = "student"
+    for seed in seeds[:episodes]:
+        turn = TurnConfig("eval", int(seed), teacher_steps=1, student_steps=steps)
+        outcome, _ = run_turn(task, turn, {role: policy}, 0.0, np.random.default_rng(int(seed)))
+        successes += int(outcome.success.get(role, False))
+    return successes / episodes
+
+
+# --------------------------------------------------------------------------- the loop
+
+
+def baseline_config(config: MTASPConfig, baseline: str) -> MTASPConfig:
+    """``config`` turned into one of :data:`BASELINES`, keeping N * m goals per episode."""
+    c = config.curriculum
+    if baseline == "mtasp":
+        return config
+    if baseline == "single_teacher":
+        curriculum = dataclasses.replace(c, mode="teachers", n_teachers=1,
+                                         goals_per_teacher=c.n_teachers * c.goals_per_teacher)
+    elif baseline == "no_curriculum":
+        curriculum = dataclasses.replace(c, mode="none", n_teachers=1,
+                                         goals_per_teacher=c.n_teachers * c.goals_per_teacher,
+                                         train_intern=False)
+    else:
+        raise ValueError(f"unknown baseline '{baseline}'; expected one of {', '.join(BASELINES)}")
+    return dataclasses.replace(config, curriculum=curriculum)
+
+
+@dataclass
+class RunResult:
+    """What :func:`run_algorithm1` measured: one row per evaluation, and the trained learner."""
+
+    config: MTASPConfig
+    rows: list[dict[str, float]]
+    learner: MTASPLearner
+
+
+class _Actors:
+    """The in-process actors: one Policy per agent, refreshed from the learner's bytes."""
+
+    def __init__(self, learner: MTASPLearner) -> None:
+        self.learner = learner
+        self.policies = {name: Policy(learner.spec, agent.role, learner.config.network)
+                         for name, agent in learner.agents.items()}
+        self.sync()
+
+    def sync(self) -> None:
+        for name, policy in self.policies.items():
+            if policy.version != self.learner.agents[name].version or policy.version == 0:
+                policy.load_bytes(self.learner.policy_bytes(name))
+
+
+def _play_episode(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int,
+                  rng: np.random.Generator, goals: list[np.ndarray]) -> None:
+    c, p = config.curriculum, actors.policies
+    for i in range(c.n_teachers * c.goals_per_teacher):
+        k = i // c.goals_per_teacher
+        teacher = p[teacher_name(k)] if c.mode == "teachers" else None
+        rollout = collect_rollout(task, teacher, p["student"], c, seed=int(rng.integers(2**31)), rng=rng,
+                                  explore_sigma=config.td3.exploration_sigma, intern_policy=p.get("intern"),
+                                  teacher_index=k, episode=episode)
+        actors.learner.observe(rollout)
+        if rollout.goal_valid:
+            goals.append(rollout.goal)
+
+
+def _evaluation_row(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int, start: float,
+                    goals: list[np.ndarray], eval_seeds: np.ndarray, last: dict[str, float]) -> dict:
+    c, counters = config.curriculum, actors.learner.counters
+    row = {"episode": episode, "wall_time_s": time.perf_counter() - start,
+           "student_env_steps": counters["student_env_steps"],
+           "teacher_env_steps": counters["teacher_env_steps"],
+           "intern_env_steps": counters["intern_env_steps"],
+           "success_rate": evaluate(task, actors.policies["student"], c.eval_episodes, c.student_steps,
+                                    eval_seeds),
+           "goal_coverage": task.coverage_grid.coverage(np.asarray(goals)) if goals else 0.0,
+           "invalid_goal_fraction": counters["goals_invalid"] / max(counters["rollouts"], 1),
+           "train_success_rate": counters["student_successes"] / max(counters["goals_valid"], 1)}
+    if "intern" in actors.policies:
+        row["intern_success_rate"] = evaluate(task, actors.policies["intern"], c.eval_episodes,
+                                              c.student_steps, eval_seeds)
+    row.update({k: v for k, v in last.items() if k.endswith(("critic_loss", "actor_q", "bc_loss"))})
+    return row
+
+
+def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir: str | Path | None = None,
+                   log: bool = False) -> RunResult:
+    """Run Algorithm 1 (or a baseline, per ``config.curriculum.mode``); evaluate every k episodes.
+
+    With ``out_dir``, the config is written first (``config.yaml``), the metrics after each
+    evaluation (``metrics.csv``), and every agent's weights at the end (``checkpoint/``).
+    """
+    from mtasp.tasks.catalog import make_task
+
+    task = make_task(config.task) if task is None else task
+    if task.spec.name != config.task:
+        raise ValueError(f"task: the config names '{config.task}' but the task given is '{task.spec.name}'")
+    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    actors = _Actors(learner)
+    play_seeds, _ = np.random.SeedSequence(config.seed).spawn(2)
+    rng = np.random.default_rng(play_seeds)
+    # The same evaluation goals and start states at every evaluation (and in the distributed
+    # run), so curves are comparable.
+    eval_seeds = evaluation_seeds(config)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        save_config(config, out / "config.yaml")
+    rows: list[dict] = []
+    goals: list[np.ndarray] = []
+    start, last = time.perf_counter(), {}
+    c = config.curriculum
+    for episode in range(c.episodes + 1):
+        spent = 0 < c.student_step_budget <= learner.counters["student_env_steps"]
+        if episode % c.eval_every == 0 or episode == c.episodes or spent:
+            rows.append(_evaluation_row(task, actors, config, episode, start, goals, eval_seeds, last))
+            _report(rows[-1], out, log)
+        if episode == c.episodes or spent:
+            break
+        _play_episode(task, actors, config, episode, rng, goals)
+        last = learner.update()
+        actors.sync()
+    if out is not None:
+        learner.save(out / "checkpoint")
+    return RunResult(config, rows, learner)
+
+
+def _report(row: dict, out: Path | None, log: bool) -> None:
+    if log:
+        print(f"episode {row['episode']:5d}  student steps {row['student_env_steps']:7d}  "
+              f"success {row['success_rate']:.2f}  train success {row['train_success_rate']:.2f}  "
+              f"invalid goals {row['invalid_goal_fraction']:.2f}  ({row['wall_time_s']:.0f} s)", flush=True)
+    if out is not None:
+        # metrics.jsonl has every column (losses appear after the first update); the CSV the
+        # columns of the first row, which every row has.
+        with (out / "metrics.jsonl").open("a") as handle:
+            handle.write(json.dumps(row) + "\n")
+        write_rows(out / "metrics.csv", [row], append=True)
+
+
+def write_rows(path: Path, rows: list[dict], append: bool = False) -> None:
+    """Append (or write) metric rows to a CSV file, with a header when it is new."""
+    new = not (append and path.exists())
+    with path.open("w" if new else "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]), extrasaction="ignore")
+        if new:
+            writer.writeheader()
+        writer.writerows(rows)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", help="YAML/JSON config file (defaults: mtasp.config.MTASPConfig)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config field, e.g. --set curriculum.n_teachers=4 (repeatable)")
+    parser.add_argument("--baseline", choices=BASELINES, default="mtasp",
+                        help="run a baseline at the same goals-per-episode budget")
+    parser.add_argument("--out", required=True, help="run folder: config.yaml, metrics.csv, checkpoint/")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = baseline_config(load_config(MTASPConfig, args.config, args.set), args.baseline)
+    run_algorithm1(config, out_dir=args.out, log=True)
+    return 0

@@ -1,0 +1,350 @@
+"""The trainer's logic, without Cogment: trial records in; updates, weights, metrics, goals out.
+
+:class:`TrainerCore` receives every finished trial as a :class:`~mtasp.trial.record.TrialRecord`
+(the trainer service builds them from datalog samples) and runs Algorithm 1's learning side:
+
+* a training trial's teacher goal goes to the goal dataset at once (crash-safe);
+* once all ``N * m`` trials of episode ``e`` are in, their rollouts go to the
+  :class:`~mtasp.learning.learner.MTASPLearner` in trial order (so the replay contents do
+  not depend on arrival order), the TD3 and BC updates run on a worker thread, one row
+  goes to ``metrics.csv``, and every agent's weights are published with an
+  :class:`~mtasp.sdk.model_sync.Announcement` for episode ``e + 1``;
+* once all trials of an evaluation round are in, one row goes to ``eval.csv``;
+* a failed trial is announced at once (the launcher stops the run with its error);
+* a lost trial (hard-ended by the orchestrator: a service went away) is reported in the
+  trial report (:mod:`mtasp.trial.reports`) for the launcher to retry;
+* before an episode's weights are published, everything is checkpointed
+  (:mod:`mtasp.run.checkpoint`); with ``resume`` the core starts from that checkpoint
+  (:mod:`mtasp.run.resume`, docs/crash-safety.md).
+
+Publishing goes through the ``publish`` callable, so tests can run the core with a fake.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections import Counter, defaultdict
+from collections.abc import Awaitable, Callable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from mtasp.atomic import atomic_write
+from mtasp.config.run import RunConfig
+from mtasp.learning.learner import MTASPLearner, teacher_name
+from mtasp.run.checkpoint import DIR_NAME, TrainerState, load_checkpoint, save_checkpoint
+from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
+from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
+from mtasp.run.metrics import MetricsLog
+from mtasp.run.plots import plot_run
+from mtasp.run.resume import cut_goal_dataset, plan_resume
+from mtasp.sdk.context import Offload
+from mtasp.sdk.model_sync import Announcement
+from mtasp.tasks.base import GoalTask
+from mtasp.tasks.catalog import make_task
+from mtasp.trial.plan import evaluation_due, evaluation_trials
+from mtasp.trial.record import TrialRecord
+from mtasp.trial.reports import LostTrial, TrialReport, evaluation_key
+from mtasp.trial.rollout import Rollout
+
+log = logging.getLogger("mtasp.trainer")
+Publish = Callable[[Mapping[str, bytes], Announcement], Awaitable[None]]
+Report = Callable[[TrialReport], Awaitable[None]]
+STATS_FILE = "trainer_stats.json"
+CHECKPOINT_DIR = DIR_NAME
+
+
+class TrainerCore:
+    """One run's learner and bookkeeping. All methods run on one event loop."""
+
+    def __init__(self, config: RunConfig, run_dir: str | Path, publish: Publish,
+                 task: GoalTask | None = None, tensorboard: bool = True, report: Report | None = None,
+                 resume: bool = False) -> None:
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.publish = publish
+        self.report = report
+        # Resuming: check the run folder against its checkpoint before anything is written to it.
+        point = plan_resume(self.run_dir, config.task) if resume else None
+        self.task = make_task(config.task) if task is None else task
+        self.learner = MTASPLearner(self.task.spec, config.algorithm(), success_fn=self.task.is_success)
+        # The phases this trainer learns from; a client intern's (docs/interns.md) are its own business.
+        self.trained_roles: tuple[str, ...] = ("teacher", "student", *(("intern",) if
+                                                                      config.curriculum.train_intern else ()))
+        restored = load_checkpoint(self.run_dir, self.learner) if point and point.has_checkpoint else None
+        state = restored or TrainerState()
+        if point is not None:
+            cut_goal_dataset(self.run_dir / GOALS_FILE, state)
+        self.goals = GoalDatasetWriter(self.run_dir / GOALS_FILE)
+        self.metrics = MetricsLog(self.run_dir, tensorboard=tensorboard,
+                                  purge_step=state.episode + 1 if point is not None else None)
+        self.stats: Counter[str] = Counter()
+        self.errors: list[str] = []
+        self.last_eval: dict[str, float] = {}
+        self.action_versions: dict[str, int] = {}  # agent -> newest policy version seen in its actions
+        self._pending: dict[tuple[str, int, str], list[TrialRecord]] = defaultdict(list)
+        self._teacher_goals: dict[int, list[np.ndarray]] = defaultdict(list)
+        self._lags: list[int] = []
+        self._learner_thread = Offload(1, "learner")
+        self._started = time.perf_counter() - state.wall_s
+        self._episode_started = time.perf_counter()
+        self.episode = state.episode        # episodes trained, checkpointed (if due) and published
+        self._checkpointed = state.episode if restored else -1
+        self._goal_records = state.goal_records
+        self._ready: tuple[int, dict[str, float]] | None = None  # trained, waiting for its evaluation
+        self._eval_agents = sorted({plan.agent for plan in evaluation_trials(config, "", 0)})
+        self.trial_report = TrialReport()
+        self.last_checkpoint: dict[str, float | int | bool] = {}
+        if point is not None:
+            self._restore(state, point.goals, point.rows)
+
+    def _restore(self, state: TrainerState, goals: list[GoalRecord], rows: dict[str, list[dict]]) -> None:
+        """Take the killed run's bookkeeping back (the learner is already restored)."""
+        self.stats.update(state.stats)
+        self.errors = list(state.errors)
+        self.last_eval = dict(state.last_eval)
+        self.action_versions = dict(state.action_versions)
+        for record in goals:
+            if record.valid and record.teacher >= 0:
+                self._teacher_goals[record.teacher].append(record.goal)
+        self.metrics.restore(rows)
+        log.info("resuming after episode %d (%d goals kept)", state.episode, len(goals))
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def start(self) -> None:
+        """Publish the weights the first trials wait for: the initial ones, or the checkpoint's.
+
+        A fresh run checkpoints episode 0 first; the (empty) trial report goes out before
+        the weights, so it exists when the launcher starts following it.
+        """
+        if self._checkpointed < 0:
+            await self._learner_thread(self._save_checkpoint, self._trainer_state())
+        await self._send_report()
+        await self._publish(self.episode)
+        self._episode_started = time.perf_counter()
+
+    async def close(self) -> None:
+        """Write the final weights, the stats and the plot; release everything."""
+        try:
+            if self._ready is None and self._checkpointed != self.episode:  # checkpoint.every > 1
+                await self._learner_thread(self._save_checkpoint, self._trainer_state())
+            self._write_stats()
+            if self.metrics.rows["metrics"] or self.metrics.rows["eval"]:
+                plot_run(self.run_dir)
+        finally:
+            self.goals.close()
+            self.metrics.close()
+            self._learner_thread.close()
+
+    # ------------------------------------------------------------------ trials
+
+    async def record(self, record: TrialRecord) -> None:
+        """Take one finished trial into account."""
+        self.stats["trials"] += 1
+        self.stats[f"trials_{record.mode}"] += 1
+        self.stats["samples"] += record.samples
+        self.stats["env_steps"] += record.env_steps
+        if record.error:
+            await self._fail(f"trial {record.trial_id} ({record.mode}, episode {record.episode}) "
+                             f"failed: {record.error}")
+            return
+        self._lags += self._policy_lags(record)
+        for agent, version in self._acting_agents(record).items():
+            self.action_versions[agent] = max(self.action_versions.get(agent, 0), version)
+        if record.mode == "train":
+            self._record_goal(record)
+        key = (record.mode, record.episode, record.agent)
+        bucket = self._pending[key]
+        bucket.append(record)
+        if len(bucket) < record.episode_trials:
+            return
+        del self._pending[key]
+        bucket.sort(key=lambda r: r.trial_index)
+        if record.mode in ("train", "replay"):  # replay: an offline run's episode (--from-goals)
+            await self._finish_episode(record.episode, bucket)
+        elif record.mode == "eval":
+            self._finish_evaluation(record.episode, record.agent, bucket)
+            await self._send_report()
+            await self._commit_ready()
+
+    async def lost(self, trial: LostTrial, samples: int) -> None:
+        """A trial the orchestrator hard-ended (a service went away): reported, for the launcher to retry."""
+        self.stats["trials"] += 1
+        self.stats["trials_lost"] += 1
+        self.stats["samples"] += samples
+        log.warning("trial %s (%s, episode %d) lost: %s", trial.trial_id, trial.mode, trial.episode,
+                    trial.reason)
+        self.trial_report.lost.append(trial)
+        await self._send_report()
+
+    async def _send_report(self) -> None:
+        if self.report is not None:
+            await self.report(self.trial_report)
+
+    async def fail(self, reason: str) -> None:
+        """A problem outside any one trial's record (e.g. samples that do not make a turn)."""
+        self.stats["trials"] += 1
+        await self._fail(reason)
+
+    async def _fail(self, reason: str) -> None:
+        log.error("%s", reason)
+        self.stats["trials_failed"] += 1
+        self.errors.append(reason)
+        await self._publish(self.stats["episodes"], error=reason)
+
+    def _acting_agents(self, record: TrialRecord) -> dict[str, int]:
+        """Agent -> the policy version its actions in ``record`` carried."""
+        agents = {}
+        for role, version in record.policy_versions.items():
+            if role == "teacher":
+                agents[teacher_name(record.outcome.teacher_index)] = version
+            else:
+                agents[record.agent if record.mode == "eval" else role] = version
+        return agents
+
+    def _policy_lags(self, record: TrialRecord) -> list[int]:
+        """How many learner versions behind the latest each acting policy of ``record`` was."""
+        versions = self.learner.versions()
+        return [versions[agent] - version for agent, version in self._acting_agents(record).items()
+                if agent in versions]
+
+    def _record_goal(self, record: TrialRecord) -> None:
+        outcome = record.outcome
+        if outcome.teacher_index < 0 or outcome.goal is None:
+            return
+        self._goal_records += self.goals.append([GoalRecord(
+            episode=record.episode, teacher=outcome.teacher_index, trial=record.trial_id,
+            start_state=outcome.start_state, goal=outcome.goal, valid=outcome.goal_valid,
+            reason=outcome.invalid_reason, student_success=outcome.success.get("student", False))])
+        if outcome.goal_valid:
+            self._teacher_goals[outcome.teacher_index].append(outcome.goal)
+
+    # ------------------------------------------------------------------ episodes
+
+    async def _finish_episode(self, episode: int, records: list[TrialRecord]) -> None:
+        losses = await self._learner_thread(self._learn, [r.rollout for r in records])
+        self.stats["episodes"] = episode + 1
+        row = self._episode_row(episode + 1, records, losses)
+        self.metrics.add("metrics", row)
+        summary = {key: row[key] for key in ("coverage", "goal_validity", "student_success") if key in row}
+        self._ready = (episode + 1, summary)
+        await self._commit_ready()
+        self._episode_started = time.perf_counter()
+        log.info("episode %d: %d trials, coverage %.3f, student success on teacher goals %.2f",
+                 episode + 1, len(records), row["coverage"], row["student_success"])
+
+    async def _commit_ready(self) -> None:
+        """Checkpoint (if due) and publish the trained episode, once the evaluation round it ran beside is in.
+
+        Episode ``e``'s evaluation round (on the weights of ``e``) runs beside its training
+        trials; waiting for it makes every checkpoint hold whole rounds, and makes the
+        announcement of ``e + 1`` the launcher's sign that everything of ``e`` is in.
+        """
+        if self._ready is None:
+            return
+        episode, summary = self._ready
+        evaluated = self.trial_report.evaluated
+        if evaluation_due(self.config, episode - 1) and any(
+                evaluation_key(episode - 1, agent) not in evaluated for agent in self._eval_agents):
+            return
+        self._ready = None
+        self.episode = episode
+        every, last = self.config.checkpoint.every, self.config.curriculum.episodes
+        if episode % every == 0 or episode >= last:
+            await self._learner_thread(self._save_checkpoint, self._trainer_state())
+        await self._publish(episode, {**summary, **self.last_eval})
+
+    def _learn(self, rollouts: list[Rollout]) -> dict[str, float]:
+        for rollout in rollouts:
+            self.learner.observe(rollout)
+        return self.learner.update()
+
+    def _episode_row(self, episodes_trained: int, records: list[TrialRecord],
+                     losses: dict[str, float]) -> dict[str, float | int]:
+        outcomes = [r.outcome for r in records]
+        valid = [o for o in outcomes if o.goal_valid]
+        now = time.perf_counter()
+        env_steps = sum(r.env_steps for r in records)
+        grid = self.task.coverage_grid
+        all_goals = [g for goals in self._teacher_goals.values() for g in goals]
+        row: dict[str, float | int] = {
+            "episode": episodes_trained,
+            "trials": len(records),
+            "samples": sum(r.samples for r in records),
+            "env_steps": env_steps,
+            "env_steps_total": self.stats["env_steps"],
+            "goal_validity": len(valid) / len(outcomes),
+            "student_success": _mean([o.success.get("student", False) for o in valid]),
+            "teacher_reward": _mean([o.rewards.get("teacher", 0.0) for o in outcomes]),
+            "student_reward": _mean([o.rewards.get("student", 0.0) for o in valid]),
+            "coverage": grid.coverage(np.asarray(all_goals)) if all_goals else 0.0,
+        }
+        for k in range(self.config.curriculum.n_teachers):
+            goals = self._teacher_goals.get(k, [])
+            row[f"coverage_teacher_{k}"] = grid.coverage(np.asarray(goals)) if goals else 0.0
+        if self.config.curriculum.train_intern:
+            attempted = [o for o in valid if o.attempted.get("intern")]
+            row["intern_success"] = _mean([o.success["intern"] for o in attempted])
+        lags, self._lags = self._lags, []
+        row["policy_lag_mean"] = _mean(lags)
+        row["policy_lag_max"] = int(max(lags)) if lags else 0
+        row["episode_wall_s"] = now - self._episode_started
+        row["env_steps_per_s"] = env_steps / max(now - self._episode_started, 1e-9)
+        row["wall_s"] = now - self._started
+        row.update({f"loss/{key}": value for key, value in sorted(losses.items())})
+        return row
+
+    def _finish_evaluation(self, episodes_trained: int, agent: str, records: list[TrialRecord]) -> None:
+        successes = [r.outcome.success.get("student", False) for r in records]
+        key = "success_rate" if agent == "student" else f"{agent}_success_rate"
+        rate = float(np.mean(successes))
+        self.last_eval[key] = rate
+        self.trial_report.evaluated.append(evaluation_key(episodes_trained, agent))
+        self.metrics.add("eval", {
+            "episode": episodes_trained, key: rate, "eval_trials": len(records),
+            f"{key.removesuffix('success_rate')}mean_steps": float(np.mean([r.env_steps for r in records])),
+            "wall_s": time.perf_counter() - self._started,
+        })
+        log.info("evaluation after %d episodes: %s %.2f on %d random goals", episodes_trained, key, rate,
+                 len(records))
+
+    # ------------------------------------------------------------------ publishing and saving
+
+    async def _publish(self, episode: int, summary: dict[str, float] | None = None, error: str = "") -> None:
+        weights = await self._learner_thread(self._weights)
+        await self.publish(weights, Announcement(episode, self.learner.versions(), summary or {}, error))
+
+    def _weights(self) -> dict[str, bytes]:
+        return {agent: self.learner.policy_bytes(agent) for agent in self.learner.agent_names}
+
+    def _trainer_state(self) -> TrainerState:
+        """The bookkeeping a checkpoint of episode ``self.episode`` holds (taken on the event loop)."""
+        return TrainerState(
+            episode=self.episode, wall_s=time.perf_counter() - self._started,
+            goal_records=self._goal_records, goal_bytes=self.goals.size(),
+            stats=dict(self.stats), errors=list(self.errors), last_eval=dict(self.last_eval),
+            action_versions=dict(self.action_versions))
+
+    def _save_checkpoint(self, state: TrainerState) -> None:
+        """Everything a resumed run needs (:mod:`mtasp.run.checkpoint`), swapped in whole."""
+        saved = save_checkpoint(self.run_dir, self.learner, state, self.config.checkpoint.replay_last)
+        self._checkpointed = state.episode
+        self.last_checkpoint = {"episode": state.episode, "bytes": saved.bytes,
+                                "seconds": round(saved.seconds, 4), "exact_replay": saved.exact_replay}
+        log.info("checkpoint of episode %d: %d bytes in %.3f s", state.episode, saved.bytes, saved.seconds)
+
+    def _write_stats(self) -> None:
+        stats = {**dict(sorted(self.stats.items())), "errors": self.errors,
+                 "learner_versions": self.learner.versions(), "action_versions": self.action_versions,
+                 "checkpoint": self.last_checkpoint, "lost": [vars(t) for t in self.trial_report.lost],
+                 "pending": {f"{m}/{e}/{a}": len(b) for (m, e, a), b in self._pending.items()}}
+        atomic_write(self.run_dir / STATS_FILE, (json.dumps(stats, indent=2) + "\n").encode())
+
+
+
+def _mean(values: list) -> float:
+    """The mean of ``values`` as a float (0.0 for none)."""
+    return float(np.mean(values)) if values else 0.0

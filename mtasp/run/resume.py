@@ -1,0 +1,103 @@
+"""Resuming a killed run: what of the run folder the checkpoint vouches for, and what goes.
+
+A run killed after its checkpoint of episode ``E`` (``RUN/checkpoint``, see
+:mod:`mtasp.run.checkpoint`) restarts episode ``E`` from the beginning. What the killed run
+wrote about episode ``E`` and later is dropped, so that the replayed episode does not
+write it twice:
+
+* ``goals.jsonl``: the checkpoint records how many records (and bytes) belong to the
+  episodes before ``E``; the dataset is cut there (goals of the replayed episode are
+  recorded again when it is replayed, with the trial ids of the new trials);
+* ``metrics.csv`` keeps the rows of episodes ``<= E``, ``eval.csv`` those of rounds ``< E``
+  (the evaluation round at ``E`` runs again, on the same weights).
+
+:func:`plan_resume` only reads and checks (a damaged checkpoint, a goal dataset that does
+not match it or is of another task: a :class:`~mtasp.errors.UserError` naming the file,
+nothing changed); :func:`cut_goal_dataset` then makes the cut.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mtasp.atomic import truncate_durably
+from mtasp.errors import UserError
+from mtasp.run.checkpoint import STATE, TrainerState, checkpoint_dir, verify_checkpoint
+from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
+from mtasp.run.goal_dataset import GoalRecord
+from mtasp.run.metrics import read_table
+
+
+@dataclass
+class ResumePoint:
+    """Where a resumed run starts, and what it keeps of the killed one."""
+
+    state: TrainerState                 # episode 0 and empty when there is no checkpoint yet
+    has_checkpoint: bool
+    goals: list[GoalRecord] = field(default_factory=list)       # the records kept
+    rows: dict[str, list[dict[str, str]]] = field(default_factory=dict)  # table -> rows kept
+
+    @property
+    def episode(self) -> int:
+        return self.state.episode
+
+
+def plan_resume(run_dir: Path, task: str) -> ResumePoint:
+    """Check ``run_dir`` against its checkpoint (read-only) and say what a resume keeps."""
+    run_dir = Path(run_dir)
+    manifest = verify_checkpoint(run_dir)
+    if manifest is not None and manifest["task"] != task:
+        raise UserError(f"{checkpoint_dir(run_dir)}: a checkpoint of task '{manifest['task']}', but "
+                        f"{run_dir / 'config.yaml'} says '{task}'; nothing was changed")
+    state = TrainerState()
+    if manifest is not None:
+        document = json.loads((checkpoint_dir(run_dir) / STATE).read_text())
+        state = TrainerState(**document["trainer"])
+    goals = check_goal_dataset(run_dir / GOALS_FILE, task, state)
+    episode = state.episode
+    rows = {"metrics": [r for r in read_table(run_dir, "metrics") if _episode(r) <= episode],
+            "eval": [r for r in read_table(run_dir, "eval") if _episode(r) < episode]}
+    return ResumePoint(state, manifest is not None, goals, rows)
+
+
+def _episode(row: dict[str, str]) -> int:
+    return int(float(row["episode"]))
+
+
+def check_goal_dataset(path: Path, task: str, state: TrainerState) -> list[GoalRecord]:
+    """The records of ``path`` that the checkpoint vouches for; UserError naming the file if it cannot."""
+    if not path.exists():
+        if state.goal_records:
+            raise UserError(f"{path} is missing, but the checkpoint (episode {state.episode}) says it "
+                            f"holds {state.goal_records} goals; nothing was changed")
+        return []
+    data = path.read_bytes()
+    complete = data[:data.rfind(b"\n") + 1]
+    records: list[GoalRecord] = []
+    for number, line in enumerate(complete.decode("utf-8", errors="replace").splitlines(), start=1):
+        try:
+            record = GoalRecord.from_json(line)
+        except (ValueError, KeyError, TypeError) as error:
+            if len(records) < state.goal_records:
+                raise UserError(f"{path}:{number}: not a goal record ({error}); "
+                                "nothing was changed") from None
+            break  # after the checkpoint's part: cut off anyway
+        if record.start_state.task != task:
+            raise UserError(f"{path}:{number}: a goal of task '{record.start_state.task}', but this run's "
+                            f"task is '{task}' (a goal dataset from another run?); nothing was changed")
+        records.append(record)
+    kept = len(complete[:state.goal_bytes].splitlines())
+    boundary = state.goal_bytes == 0 or data[state.goal_bytes - 1:state.goal_bytes] == b"\n"
+    if len(data) < state.goal_bytes or not boundary or kept != state.goal_records or len(records) < kept:
+        raise UserError(f"{path} does not match the checkpoint of episode {state.episode} "
+                        f"({state.goal_records} records in {state.goal_bytes} bytes; the file has "
+                        f"{len(data)} bytes): was it replaced or cut? nothing was changed")
+    return records[:kept]
+
+
+def cut_goal_dataset(path: Path, state: TrainerState) -> None:
+    """Drop the goals of episodes the checkpoint does not include (after :func:`check_goal_dataset`)."""
+    if path.exists() and path.stat().st_size != state.goal_bytes:
+        truncate_durably(path, state.goal_bytes)

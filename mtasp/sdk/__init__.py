@@ -1,0 +1,1 @@
+"""Glue around the Cogment Python SDK: the shared context set-up and weights through the model registry."""

@@ -1,0 +1,130 @@
+"""Small helpers around the Cogment Python SDK shared by the environment, actor and trainer services.
+
+* :func:`serve_registered` runs ``context.serve_all_registered`` bound to
+  :func:`mtasp.embedded.serving.bind_host` (loopback by default). SDK 2.10 binds
+  ``[::]`` unconditionally; its server factory is swapped for one that honours the host.
+  It serves until SIGINT/SIGTERM, then calls ``on_stop`` (e.g. the trainer writing its
+  results) before the server goes down.
+* :func:`serve_service` registers a service object on a context, serves it, and closes it;
+  :func:`run_service` is a service's ``main``: it runs that to its end and reports an
+  ``OSError`` (a port taken) in one line, exit status 2.
+* :class:`Offload` runs blocking work (simulator steps, torch inference) on a thread pool,
+  so that one trial's computation never stalls the event loop that serves the others.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import sys
+from collections.abc import Awaitable, Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TypeVar
+
+import cogment
+import cogment.context as cogment_context
+import grpc
+
+from mtasp.embedded.serving import bind_host, wait_for_stop_signal
+
+T = TypeVar("T")
+log = logging.getLogger("mtasp.sdk")
+
+
+def configure_logging(level: str = "info") -> None:
+    """One log format for every service (stderr; the launcher keeps stdout for progress)."""
+    logging.basicConfig(level=getattr(logging, level.upper()), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # The SDK logs every trial start and end at INFO: keep it for warnings and worse.
+    logging.getLogger("cogment.sdk").setLevel(max(logging.WARNING, logging.getLogger().level))
+
+
+def _make_bound_server(served_endpoint: cogment.ServedEndpoint) -> tuple[grpc.aio.Server, int]:
+    """The SDK's server factory, bound to :func:`bind_host` instead of every interface."""
+    if served_endpoint.using_ssl():
+        raise NotImplementedError("TLS endpoints are not supported by the MT-ASP services")
+    server = grpc.aio.server()
+    address = f"{bind_host()}:{served_endpoint.port}"
+    port = server.add_insecure_port(address)
+    if port == 0:
+        raise OSError(f"cannot bind {address}: the port is taken or the host is not local")
+    return server, port
+
+
+cogment_context._make_server = _make_bound_server
+
+
+def make_context(user_id: str) -> cogment.Context:
+    from mtasp.spec import cog_settings
+
+    return cogment.Context(user_id=user_id, cog_settings=cog_settings)
+
+
+async def serve_registered(context: cogment.Context, port: int,
+                           on_stop: Callable[[], Awaitable[None]] | None = None) -> None:
+    """Serve what ``context`` has registered until SIGINT/SIGTERM, then ``on_stop`` and stop.
+
+    A server that fails (e.g. its port is taken) raises here, with the SDK's error.
+    """
+    serving = asyncio.create_task(context.serve_all_registered(cogment.ServedEndpoint(port=port)))
+    stop = asyncio.create_task(wait_for_stop_signal())
+    try:
+        await asyncio.wait({serving, stop}, return_when=asyncio.FIRST_COMPLETED)
+        if serving.done():
+            serving.result()
+            return
+        log.info("stopping")
+        if on_stop is not None:
+            await on_stop()
+    finally:
+        stop.cancel()
+        if context._grpc_server is not None:
+            await context._grpc_server.stop(2.0)
+        serving.cancel()
+        await asyncio.gather(serving, stop, return_exceptions=True)
+
+
+async def serve_service(context: cogment.Context, service: Any, port: int) -> None:
+    """``service.register(context)``, serve it with :func:`serve_registered`, then ``service.close()``."""
+    service.register(context)
+    try:
+        await serve_registered(context, port)
+    finally:
+        service.close()
+
+
+def run_service(name: str, serving: Awaitable[None]) -> int:
+    """Run the coroutine ``serving`` to its end; the exit status: 0, or 2 after an ``OSError``."""
+    try:
+        asyncio.run(serving)
+    except OSError as error:
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+class Offload:
+    """A thread pool for blocking calls made from async Cogment implementations."""
+
+    def __init__(self, workers: int, name: str) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=name)
+
+    async def __call__(self, function: Callable[..., T], *args: Any) -> T:
+        return await asyncio.get_running_loop().run_in_executor(self._pool, function, *args)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+async def check_reachable(url: str, what: str, timeout_s: float = 10.0) -> None:
+    """Raise :class:`~mtasp.errors.UserError` unless a gRPC server answers at ``url`` in time."""
+    from mtasp.errors import UserError
+
+    if not url.startswith("grpc://"):
+        raise UserError(f"{what} endpoint {url!r}: expected grpc://host:port")
+    async with grpc.aio.insecure_channel(url.removeprefix("grpc://")) as channel:
+        try:
+            await asyncio.wait_for(channel.channel_ready(), timeout_s)
+        except TimeoutError:
+            raise UserError(f"cannot reach the {what} at {url} "
+                            f"(no answer within {timeout_s:.0f} s)") from None

@@ -1,0 +1,1 @@
+"""Process management for ``mtasp train``: start the run's services, watch them, stop them."""

@@ -1,0 +1,211 @@
+"""The embedded stack: start the run's services as processes, wait for them, stop them in order.
+
+``mtasp train`` starts, for every service whose endpoint the config leaves empty, one
+process bound to 127.0.0.1 on a free port, with its output in ``RUN/logs/NAME.log``:
+
+========================  ==========================================================
+model registry            ``mtasp services model_registry --port P --archive_dir RUN/registry``
+orchestrator              ``mtasp services orchestrator --lifecycle_port P --actor_port P``
+environment               ``python -m mtasp.app.environment --port P``
+actors                    ``python -m mtasp.app.actors --port P --model-registry URL``
+trainer (datalog)         ``python -m mtasp.app.trainer --port P --run-dir RUN --run-id ID
+                          --model-registry URL``
+========================  ==========================================================
+
+A service is ready when its gRPC port accepts a connection; one that exits or does not
+get ready within ``services.startup_timeout_s`` stops the start-up with a
+:class:`~mtasp.errors.UserError` quoting the end of its log. Services run in their own
+process groups, so a Ctrl-C reaches the launcher (which terminates its trials) and not
+them; :meth:`Stack.stop` then stops them, the trainer first (it drains its trials and
+writes its results), with SIGTERM, then SIGKILL after ``services.stop_timeout_s``.
+
+Every service dies with the process that started it (Linux ``PR_SET_PDEATHSIG``), so a
+``kill -9`` of ``mtasp train`` leaves no orphan writing to the run folder; while it runs,
+:mod:`mtasp.stack.supervisor` restarts a dead environment or actor service (:meth:`Stack.restart`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import grpc
+
+from mtasp.atomic import atomic_write
+from mtasp.config.run import RunConfig
+from mtasp.errors import UserError
+
+LOG_DIR = "logs"
+SERVICES_FILE = "services.json"
+PR_SET_PDEATHSIG = 1
+READY_POLL_S = 0.25  # the longest a dead service goes unnoticed while we wait on its port
+
+
+def die_with_parent() -> None:
+    """In a child, before exec: be SIGKILLed when the parent dies (Linux; elsewhere a no-op)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A port free on ``host`` a moment ago (the OS picks it)."""
+    with socket.socket() as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
+
+
+def terminate(process: subprocess.Popen, timeout_s: float) -> int:
+    """SIGTERM ``process`` if it runs, then SIGKILL if it does not exit within ``timeout_s``;
+    its exit status."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(10)
+    return process.returncode
+
+
+@dataclass
+class ServiceProcess:
+    name: str
+    url: str
+    process: subprocess.Popen
+    log_path: Path
+    argv: list[str] = field(default_factory=list)
+    restarts: int = 0
+
+    def log_tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").rstrip().splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n".join(text[-lines:]) or "(empty log)"
+
+    def stop(self, timeout_s: float) -> int:
+        return terminate(self.process, timeout_s)
+
+
+class Stack:
+    """The services of one run; endpoints of services started elsewhere are passed through."""
+
+    def __init__(self, config: RunConfig, run_dir: Path, run_id: str, host: str = "127.0.0.1",
+                 resume: bool = False) -> None:
+        self.config = config
+        self.resume = resume  # the trainer continues the run from its checkpoint
+        self.run_dir = Path(run_dir)
+        self.run_id = run_id
+        self.host = host
+        self.processes: list[ServiceProcess] = []
+        self.urls = {name: getattr(config.services, name) for name in
+                     ("model_registry", "orchestrator", "environment", "actors", "datalog")}
+
+    def start(self) -> dict[str, str]:
+        """Start the missing services, all at once, and wait until each accepts connections.
+
+        Every port is chosen first, so each service is told its peers' endpoints up front;
+        the services that need the registry (actors, trainer) wait for it themselves.
+        """
+        ports = {name: free_port(self.host) for name, url in self.urls.items() if not url}
+        for name, port in ports.items():
+            self.urls[name] = f"grpc://{self.host}:{port}"
+        try:
+            for name, port in ports.items():
+                self._spawn(name, self._argv(name, port))
+            self._write_services_file()
+            for service in self.processes:
+                self._wait_ready(service, service.url.removeprefix("grpc://"))
+        except BaseException:
+            self.stop()
+            raise
+        return dict(self.urls)
+
+    def _write_services_file(self) -> None:
+        """``RUN/services.json``: every endpoint, and the pid and log of the services started here."""
+        started = {s.name: {"pid": s.process.pid, "log": str(s.log_path)} for s in self.processes}
+        services = {name: {"url": url, **started.get(name, {"pid": None, "log": None})}
+                    for name, url in self.urls.items()}
+        atomic_write(self.run_dir / SERVICES_FILE, (json.dumps(services, indent=2) + "\n").encode())
+
+    def _argv(self, name: str, port: int) -> list[str]:
+        services, registry = self.config.services, self.urls["model_registry"]
+        mtasp = [sys.executable, "-m", "mtasp", "services"]
+        python = [sys.executable, "-m"]
+        return {
+            "model_registry": mtasp + ["model_registry", "--port", str(port),
+                                       "--archive_dir", str(self.run_dir / "registry")],
+            "orchestrator": mtasp + ["orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
+                                     "--log_level", "warning"],
+            "environment": python + ["mtasp.app.environment", "--port", str(port),
+                                     "--workers", str(services.environment_workers)],
+            "actors": python + ["mtasp.app.actors", "--port", str(port), "--model-registry", registry,
+                                "--workers", str(services.actor_workers)],
+            "datalog": python + ["mtasp.app.trainer", "--port", str(port), "--run-dir", str(self.run_dir),
+                                 "--run-id", self.run_id, "--model-registry", registry]
+                       + (["--resume"] if self.resume else []),
+        }[name]
+
+    def _spawn(self, name: str, argv: list[str]) -> None:
+        log_path = self.run_dir / LOG_DIR / f"{name}.log"
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "MTASP_BIND_HOST": self.host}
+        with log_path.open("ab") as log:
+            process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                       stdin=subprocess.DEVNULL, start_new_session=True,
+                                       preexec_fn=die_with_parent)
+        self.processes.append(ServiceProcess(name, self.urls[name], process, log_path, argv))
+
+    def dead(self) -> list[ServiceProcess]:
+        """The services started here that have exited."""
+        return [service for service in self.processes if service.process.poll() is not None]
+
+    def restart(self, service: ServiceProcess) -> ServiceProcess:
+        """Start a dead service again (same port, same arguments) and wait until it is ready."""
+        self.processes.remove(service)
+        self._spawn(service.name, service.argv)
+        fresh = self.processes[-1]
+        fresh.restarts = service.restarts + 1
+        self._write_services_file()
+        self._wait_ready(fresh, fresh.url.removeprefix("grpc://"))
+        return fresh
+
+    def _wait_ready(self, service: ServiceProcess, address: str) -> None:
+        timeout = self.config.services.startup_timeout_s
+        deadline = time.monotonic() + timeout
+        with grpc.insecure_channel(address) as channel:
+            ready = grpc.channel_ready_future(channel)
+            while True:
+                try:
+                    ready.result(timeout=READY_POLL_S)
+                    return
+                except grpc.FutureTimeoutError:
+                    pass
+                if service.process.poll() is not None:
+                    raise UserError(f"the {service.name} service exited with status "
+                                    f"{service.process.returncode} while starting; its log "
+                                    f"({service.log_path}) ends with:\n{service.log_tail()}")
+                if time.monotonic() > deadline:
+                    raise UserError(f"the {service.name} service did not accept connections on {address} "
+                                    f"within {timeout:.0f} s; its log ({service.log_path}) ends with:\n"
+                                    f"{service.log_tail()}")
+
+    def stop(self) -> dict[str, int]:
+        """Stop the services started here, the trainer first; their exit statuses."""
+        codes = {}
+        order = sorted(self.processes, key=lambda s: s.name != "datalog")
+        for service in order:
+            codes[service.name] = service.stop(self.config.services.stop_timeout_s)
+        self.processes.clear()
+        return codes

@@ -1,0 +1,79 @@
+"""Which trials a run plays, in which order, with which seeds: Algorithm 1 as a trial plan.
+
+Episode ``e`` (0-based) has ``N * m`` training trials; trial ``i`` is teacher ``i // m``'s.
+An evaluation round (``eval_episodes`` trials of the student alone on random goals, and as
+many for the intern when it trains) runs after ``n`` episodes of training whenever ``n`` is
+a multiple of ``eval_every``, and after the last episode, as the in-process loop does; it
+uses the same start states and goals every round, so the curve compares like with like.
+
+Seeds are pure functions of the run's seed and the trial's place in the plan, so a run
+replays the same turns whatever the number of trials in flight.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mtasp.config.algorithm import MTASPConfig
+from mtasp.tasks.base import StartState
+from mtasp.trial.turn import Mode
+
+_STREAMS = {"train": 1, "actor": 2}
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """One trial to start. ``episode``: the episode index (train) or episodes trained (eval)."""
+
+    trial_id: str
+    mode: Mode
+    episode: int
+    index: int
+    episode_trials: int
+    seed: int
+    teacher_index: int = -1
+    agent: str = "student"
+    start_state: StartState | None = field(default=None, compare=False)  # replay: the recorded s0
+    goal: np.ndarray | None = field(default=None, compare=False)         # replay: the recorded goal
+
+    def actor_seed(self, run_seed: int, role: str) -> int:
+        """The exploration-noise seed of ``role`` in this trial."""
+        return derive_seed(run_seed, _STREAMS["actor"], self.mode == "eval", self.episode, self.index,
+                           ("teacher", "student", "intern").index(role))
+
+
+def derive_seed(*path: int) -> int:
+    """A 31-bit seed from a path of non-negative integers (numpy's SeedSequence hashing)."""
+    return int(np.random.SeedSequence([int(p) for p in path]).generate_state(1)[0] >> 1)
+
+
+def evaluation_seeds(config: MTASPConfig) -> np.ndarray:
+    """The evaluation start-state/goal seeds, the same set every round; ``run_algorithm1`` uses them too."""
+    _, eval_stream = np.random.SeedSequence(config.seed).spawn(2)
+    return np.random.default_rng(eval_stream).integers(2**31, size=config.curriculum.eval_episodes)
+
+
+def training_trials(config: MTASPConfig, run_id: str, episode: int) -> list[TrialPlan]:
+    c = config.curriculum
+    count = c.n_teachers * c.goals_per_teacher
+    return [TrialPlan(trial_id=f"{run_id}-e{episode:05d}-{i:04d}", mode="train", episode=episode, index=i,
+                      episode_trials=count, seed=derive_seed(config.seed, _STREAMS["train"], episode, i),
+                      teacher_index=i // c.goals_per_teacher)
+            for i in range(count)]
+
+
+def evaluation_due(config: MTASPConfig, episodes_trained: int) -> bool:
+    c = config.curriculum
+    return episodes_trained % c.eval_every == 0 or episodes_trained == c.episodes
+
+
+def evaluation_trials(config: MTASPConfig, run_id: str, episodes_trained: int) -> list[TrialPlan]:
+    """The evaluation round after ``episodes_trained`` episodes (student, then intern if trained)."""
+    seeds = evaluation_seeds(config)
+    agents = ("student", "intern") if config.curriculum.train_intern else ("student",)
+    return [TrialPlan(trial_id=f"{run_id}-v{episodes_trained:05d}-{agent}-{j:04d}", mode="eval",
+                      episode=episodes_trained, index=j, episode_trials=len(seeds), seed=int(seed),
+                      agent=agent)
+            for agent in agents for j, seed in enumerate(seeds)]

@@ -1,0 +1,155 @@
+"""The trainer's checkpoint in-process: an exact round trip, and damaged input refused by name.
+
+``mtasp train --resume`` on a run folder whose checkpoint or goal dataset is bad must say
+which file is wrong and leave every file as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mtasp.commands.train import write_run_files
+from mtasp.config.run import load_run_config
+from mtasp.learning.learner import MTASPLearner
+from mtasp.run.checkpoint import TrainerState, load_checkpoint, save_checkpoint
+from mtasp.sdk.model_sync import same_safetensors
+from mtasp.tasks.catalog import task_spec
+from tests.helpers.services import REPO
+
+TINY = ["td3.batch_size=8", "curriculum.n_teachers=2", "curriculum.student_updates_per_episode=3",
+        "curriculum.teacher_updates_per_goal=2", "curriculum.goals_per_teacher=1", "curriculum.episodes=4"]
+
+
+def _config(overrides: list[str] = ()):
+    return load_run_config("fetch-reach-quick", overrides=[*TINY, *overrides])
+
+
+def _filled_learner(config, seed: int = 0) -> MTASPLearner:
+    """A learner whose buffers hold random transitions, after two rounds of updates."""
+    spec = task_spec(config.task)
+    learner = MTASPLearner(spec, config.algorithm())
+    rng = np.random.default_rng(seed)
+    buffers = [agent.buffer for agent in learner.agents.values()] + [learner.demos]
+    for buffer in buffers:
+        count = 40
+        batch = {}
+        for name in buffer.fields:
+            shape, dtype = buffer._data[name].shape[1:], buffer._data[name].dtype
+            batch[name] = (rng.random((count, *shape)) < 0.5 if dtype == np.bool_
+                           else rng.standard_normal((count, *shape)).astype(dtype))
+        buffer.add(batch)
+    learner.update()
+    learner.update()
+    return learner
+
+
+def test_a_checkpoint_restores_weights_optimisers_replay_and_rngs_exactly(tmp_path: Path):
+    config = _config()
+    original = _filled_learner(config)
+    state = TrainerState(episode=2, wall_s=1.5, stats={"trials": 7}, last_eval={"success_rate": 0.5})
+    saved = save_checkpoint(tmp_path, original, state, replay_last=1000)
+    assert saved.exact_replay and saved.bytes > 0
+    restored = MTASPLearner(task_spec(config.task), config.algorithm())
+    assert not same_safetensors(restored.policy_bytes("student"), original.policy_bytes("student"))
+    assert load_checkpoint(tmp_path, restored) == state
+    # The next updates of both are the same numbers: same replay samples, noise and Adam moments.
+    assert restored.update() == original.update()
+    for agent in original.agent_names:
+        assert same_safetensors(restored.policy_bytes(agent), original.policy_bytes(agent))
+    manifest = json.loads((tmp_path / "checkpoint" / "manifest.json").read_text())
+    assert {"rng.safetensors", "state.json", "optimizers/student.safetensors",
+            "replay/demonstrations.safetensors", "weights/teacher-1.safetensors"} <= set(manifest["files"])
+
+
+def test_a_bounded_replay_checkpoint_keeps_the_newest_transitions(tmp_path: Path):
+    config = _config()
+    original = _filled_learner(config)
+    saved = save_checkpoint(tmp_path, original, TrainerState(episode=1), replay_last=10)
+    assert not saved.exact_replay
+    restored = MTASPLearner(task_spec(config.task), config.algorithm())
+    load_checkpoint(tmp_path, restored)
+    for name, agent in original.agents.items():
+        kept = restored.agents[name].buffer
+        assert len(kept) == 10 and kept.added == agent.buffer.added
+        newest = agent.buffer.contents()
+        for field, values in kept.contents().items():
+            np.testing.assert_array_equal(values, newest[field][-10:])
+
+
+def test_a_new_checkpoint_replaces_the_previous_one_whole(tmp_path: Path):
+    config = _config()
+    learner = _filled_learner(config)
+    save_checkpoint(tmp_path, learner, TrainerState(episode=1), replay_last=1000)
+    save_checkpoint(tmp_path, learner, TrainerState(episode=2), replay_last=1000)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint"]  # no staging or old copy left
+    # A crash between the two renames of a swap leaves the previous one aside: it is put back.
+    (tmp_path / "checkpoint").rename(tmp_path / ".checkpoint.old")
+    restored = MTASPLearner(task_spec(config.task), config.algorithm())
+    assert load_checkpoint(tmp_path, restored).episode == 2
+
+
+# ---------------------------------------------------------------------- bad input, by mtasp train --resume
+
+
+@pytest.fixture
+def killed_run(tmp_path: Path) -> Path:
+    """A run folder as a killed run leaves it: config, run.json, a checkpoint of episode 1, goals."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    config = _config()
+    write_run_files(run_dir, config, "r-test")
+    save_checkpoint(run_dir, _filled_learner(config), TrainerState(episode=1), replay_last=1000)
+    return run_dir
+
+
+def _snapshot(run_dir: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
+
+
+def _resume(run_dir: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mtasp", "train", "--resume", str(run_dir), "--no-progress"],
+                          capture_output=True, text=True, cwd=REPO, timeout=120)
+
+
+def _goal_line(task: str, episode: int) -> str:
+    return json.dumps({"episode": episode, "teacher": 0, "trial": "t", "task": task, "valid": True,
+                       "reason": "", "student_success": False, "goal": [0.1, 0.2, 0.3],
+                       "start_state": ""}) + "\n"
+
+
+@pytest.mark.parametrize("damage, named", [
+    ("flip a byte of a weights file", "checkpoint/weights/student.safetensors"),
+    ("truncate the manifest", "checkpoint/manifest.json"),
+    ("truncate a replay file", "checkpoint/replay/student.safetensors"),
+    ("goals of another task", "goals.jsonl:1"),
+])
+def test_a_damaged_checkpoint_or_a_foreign_goal_dataset_is_named_and_nothing_changes(killed_run: Path, damage,
+                                                                                      named):
+    checkpoint = killed_run / "checkpoint"
+    if damage == "flip a byte of a weights file":
+        path = checkpoint / "weights" / "student.safetensors"
+        data = bytearray(path.read_bytes())
+        data[-1] ^= 0xFF
+        path.write_bytes(bytes(data))
+    elif damage == "truncate the manifest":
+        path = checkpoint / "manifest.json"
+        path.write_bytes(path.read_bytes()[:40])
+    elif damage == "truncate a replay file":
+        path = checkpoint / "replay" / "student.safetensors"
+        path.write_bytes(path.read_bytes()[:100])
+    else:
+        foreign = _goal_line("driving-block", 0) + _goal_line("driving-block", 1)
+        (killed_run / "goals.jsonl").write_text(foreign)
+    before = _snapshot(killed_run)
+    result = _resume(killed_run)
+    assert result.returncode == 2, result.stderr
+    error = result.stderr.strip().splitlines()[-1]
+    assert f"{killed_run}/{named}" in error and "Traceback" not in result.stderr, result.stderr
+    assert _snapshot(killed_run) == before
+    assert not (killed_run / "logs").exists()  # no service was started
