@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup spec check-spec lint test train clean
+.PHONY: setup spec check-spec lint typecheck test train clean
 
 setup: $(STAMP) spec
 
@@ -26,7 +26,12 @@ check-spec: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-test: setup lint check-spec
+# mypy over the library and the app's service folders (`[tool.mypy]` in pyproject.toml);
+# it reads the protobuf stubs that `make spec` generates.
+typecheck: setup
+	$(VENV)/bin/mypy
+
+test: setup lint check-spec typecheck
 	$(VENV)/bin/pytest
 
 train: setup

@@ -33,6 +33,23 @@ def test_editing_a_proto_makes_the_spec_stale(tmp_path, monkeypatch):
     assert build_spec.main(["--check"]) == 1
 
 
+def test_a_missing_stub_makes_the_spec_stale(tmp_path, monkeypatch):
+    generated = tmp_path / "generated"
+    shutil.copytree(build_spec.OUTPUT_DIR, generated)
+    monkeypatch.setattr(build_spec, "OUTPUT_DIR", generated)
+    assert not build_spec.is_stale()
+    (generated / "mtasp_pb2.pyi").unlink()
+    assert build_spec.is_stale()
+
+
+def test_the_stub_declares_every_message():
+    stub = (build_spec.OUTPUT_DIR / "mtasp_pb2.pyi").read_text()
+    from mtasp.spec import pb
+
+    for message in pb.DESCRIPTOR.message_types_by_name:
+        assert f"class {message}(_message.Message)" in stub
+
+
 @pytest.mark.parametrize("token", ["mtasp.NoSuchMessage", "other.Action"])
 def test_unknown_spec_types_are_named(token):
     with pytest.raises(SystemExit, match=token):

@@ -10,6 +10,12 @@ from __future__ import annotations
 
 import importlib
 from types import ModuleType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    # What the type checker sees: the generated modules and their protoc stubs (``.pyi``).
+    from mtasp.spec.generated import cog_settings
+    from mtasp.spec.generated import mtasp_pb2 as pb
 
 _GENERATED = {"cog_settings": "mtasp.spec.generated.cog_settings", "pb": "mtasp.spec.generated.mtasp_pb2"}
 

@@ -2,9 +2,10 @@
 
 The official ``cogment.generate`` expects the ``.proto`` files beside ``cogment.yaml``;
 this project keeps them in ``protos/``, so it has its own small generator that writes
-the same ``cog_settings`` structure into ``mtasp/spec/generated/``. Each generated file
-records the SHA-256 of its sources, which is how ``--check`` (and ``mtasp.spec`` at
-import) tell a stale spec from a fresh one.
+the same ``cog_settings`` structure into ``mtasp/spec/generated/``, with protoc's ``.pyi``
+stubs beside each ``_pb2`` module so that mypy knows the messages. ``cog_settings.py`` is
+written last and records the SHA-256 of the sources, which is how ``--check`` (and
+``mtasp.spec`` at import) tell a stale or incomplete spec from a fresh one.
 
 Usage: ``python -m mtasp.spec.build [--check]``
 """
@@ -24,7 +25,8 @@ SPEC_FILE = PROJECT_ROOT / "cogment.yaml"
 PROTO_DIR = PROJECT_ROOT / "protos"
 OUTPUT_DIR = PROJECT_ROOT / "mtasp" / "spec" / "generated"
 HASH_PREFIX = "# source-sha256: "
-GENERATOR_VERSION = "1"
+# Bumped whenever the generator writes something different from the same sources.
+GENERATOR_VERSION = "2"
 
 
 def source_hash() -> str:
@@ -45,8 +47,23 @@ def recorded_hash() -> str | None:
     return first_line.removeprefix(HASH_PREFIX) if first_line.startswith(HASH_PREFIX) else None
 
 
+def _proto_modules() -> list[str]:
+    """The ``_pb2`` module names protoc writes for the spec's ``.proto`` imports."""
+    spec = yaml.safe_load(SPEC_FILE.read_text())
+    return [f"{Path(proto).stem}_pb2" for proto in spec["import"]["proto"]]
+
+
+def generated_files() -> list[Path]:
+    """Every file a complete generated spec holds."""
+    files = [OUTPUT_DIR / "__init__.py", OUTPUT_DIR / "cog_settings.py"]
+    for module in _proto_modules():
+        files += [OUTPUT_DIR / f"{module}.py", OUTPUT_DIR / f"{module}.pyi"]
+    return files
+
+
 def is_stale() -> bool:
-    return recorded_hash() != source_hash()
+    """Whether the generated spec is missing a file or was made from other sources."""
+    return recorded_hash() != source_hash() or not all(path.exists() for path in generated_files())
 
 
 def _proto_token(token: str, proto_files: list[str]) -> str:
@@ -106,7 +123,7 @@ def generate() -> None:
     (OUTPUT_DIR / "__init__.py").write_text("# Generated package: see mtasp/spec/build.py\n")
     subprocess.run(
         [sys.executable, "-m", "grpc_tools.protoc", "-I", str(PROTO_DIR),
-         f"--python_out={OUTPUT_DIR}", *[str(PROTO_DIR / p) for p in protos]],
+         f"--python_out={OUTPUT_DIR}", f"--pyi_out={OUTPUT_DIR}", *[str(PROTO_DIR / p) for p in protos]],
         check=True,
     )
     settings = OUTPUT_DIR / "cog_settings.py"
