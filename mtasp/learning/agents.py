@@ -148,13 +148,13 @@ class Agent:
         if "map" not in data:
             return [None] * len(keys)
         goal = goal if self.goal_conditioned else None
-        disks = None if goal is None else pooled_goal_disks(self.spec.map_grid, goal, self.block)
+        disks = None if goal is None else pooled_goal_disks(self.spec.require_map_grid(), goal, self.block)
         out = []
         for key in keys:
             if f"pooled_{key}" in data:
                 pooled = unpack_pooled(self.spec, self.block, data[f"pooled_{key}"])
             else:
-                pooled = block_or(unpack_map(data[key], self.spec.occupancy_map.shape[-2:]), self.block)
+                pooled = block_or(unpack_map(data[key], self.spec.map_size()), self.block)
             maps = with_goal_channel(self.spec, self.block, pooled, goal, disks)
             out.append(torch.from_numpy(maps).to(self.device, torch.float32))
         return out

@@ -35,14 +35,15 @@ def pack_map(maps: np.ndarray) -> np.ndarray:
 
 def unpack_map(packed: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Inverse of :func:`pack_map`: ``uint8[..., 2, H, W]``."""
-    return occupancy.unpack_map(packed, STORED_CHANNELS, tuple(shape))
+    rows, cols = shape
+    return occupancy.unpack_map(packed, STORED_CHANNELS, (rows, cols))
 
 
 def packed_size(spec: TaskSpec) -> int:
     """Bytes of one packed map of ``spec`` (0 for vector-only tasks)."""
     if spec.occupancy_map is None:
         return 0
-    return occupancy.packed_size(STORED_CHANNELS, tuple(spec.occupancy_map.shape[-2:]))
+    return occupancy.packed_size(STORED_CHANNELS, spec.map_size())
 
 
 def goal_disks(grid: MapGrid, goals: np.ndarray) -> np.ndarray:
@@ -69,10 +70,10 @@ def goal_map(spec: TaskSpec, packed: np.ndarray, goals: np.ndarray | None,
     see ``spec.map_grid.disk(goal)`` as channel 2, exactly as the task draws it. ``disks``
     passes that channel in when the caller already drew it (the next state shares the goal).
     """
-    maps = unpack_map(packed, spec.occupancy_map.shape[-2:])
+    maps = unpack_map(packed, spec.map_size())
     if goals is None:
         return maps
-    disks = goal_disks(spec.map_grid, goals) if disks is None else disks
+    disks = goal_disks(spec.require_map_grid(), goals) if disks is None else disks
     return np.concatenate([maps, disks[:, None]], axis=1)
 
 
@@ -125,7 +126,7 @@ def with_goal_channel(spec: TaskSpec, block: int, pooled: np.ndarray, goals: np.
     """Pooled channels 0-1, plus the pooled goal disk of ``goals`` (or the given ``disks``)."""
     if goals is None:
         return pooled
-    disks = pooled_goal_disks(spec.map_grid, goals, block) if disks is None else disks
+    disks = pooled_goal_disks(spec.require_map_grid(), goals, block) if disks is None else disks
     return np.concatenate([pooled, disks[:, None]], axis=1)
 
 
@@ -134,7 +135,7 @@ def pool_packed(spec: TaskSpec, block: int, packed: np.ndarray) -> np.ndarray:
 
     Pooling once when a transition is stored, not each time it is sampled, takes the map
     work out of the update (2 x 29 bytes per 15x15 map)."""
-    return occupancy.pack_map(block_or(unpack_map(packed, spec.occupancy_map.shape[-2:]), block))
+    return occupancy.pack_map(block_or(unpack_map(packed, spec.map_size()), block))
 
 
 def unpack_pooled(spec: TaskSpec, block: int, packed: np.ndarray) -> np.ndarray:
@@ -146,5 +147,5 @@ def pooled_packed_size(spec: TaskSpec, block: int) -> int:
 
 
 def network_map_shape(spec: TaskSpec, block: int) -> tuple[int, int]:
-    rows, cols = spec.occupancy_map.shape[-2:]
+    rows, cols = spec.map_size()
     return -(-rows // block), -(-cols // block)

@@ -200,7 +200,7 @@ class TrainerCore:
         agents = {}
         for role, version in record.policy_versions.items():
             if role == "teacher":
-                agents[teacher_name(record.outcome.teacher_index)] = version
+                agents[teacher_name(record.require_outcome().teacher_index)] = version
             else:
                 agents[record.agent if record.mode == "eval" else role] = version
         return agents
@@ -212,7 +212,7 @@ class TrainerCore:
                 if agent in versions]
 
     def _record_goal(self, record: TrialRecord) -> None:
-        outcome = record.outcome
+        outcome = record.require_outcome()
         if outcome.teacher_index < 0 or outcome.goal is None:
             return
         self._goal_records += self.goals.append([GoalRecord(
@@ -225,7 +225,7 @@ class TrainerCore:
     # ------------------------------------------------------------------ episodes
 
     async def _finish_episode(self, episode: int, records: list[TrialRecord]) -> None:
-        losses = await self._learner_thread(self._learn, [r.rollout for r in records])
+        losses = await self._learner_thread(self._learn, [r.require_rollout() for r in records])
         self.stats["episodes"] = episode + 1
         row = self._episode_row(episode + 1, records, losses)
         self.metrics.add("metrics", row)
@@ -264,7 +264,7 @@ class TrainerCore:
 
     def _episode_row(self, episodes_trained: int, records: list[TrialRecord],
                      losses: dict[str, float]) -> dict[str, float | int]:
-        outcomes = [r.outcome for r in records]
+        outcomes = [r.require_outcome() for r in records]
         valid = [o for o in outcomes if o.goal_valid]
         now = time.perf_counter()
         env_steps = sum(r.env_steps for r in records)
@@ -298,7 +298,7 @@ class TrainerCore:
         return row
 
     def _finish_evaluation(self, episodes_trained: int, agent: str, records: list[TrialRecord]) -> None:
-        successes = [r.outcome.success.get("student", False) for r in records]
+        successes = [r.require_outcome().success.get("student", False) for r in records]
         key = "success_rate" if agent == "student" else f"{agent}_success_rate"
         rate = float(np.mean(successes))
         self.last_eval[key] = rate

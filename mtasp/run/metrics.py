@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 from mtasp.atomic import atomic_write
@@ -45,7 +46,7 @@ class MetricsLog:
             if (self.run_dir / f"{table}.csv").exists():
                 self._write_csv(table)
 
-    def add(self, table: str, row: dict[str, float | int | str]) -> None:
+    def add(self, table: str, row: Mapping[str, float | int | str]) -> None:
         if table not in self.rows:
             raise KeyError(f"unknown metrics table '{table}'; tables: {', '.join(TABLES)}")
         self.rows[table].append(dict(row))

@@ -50,7 +50,8 @@ class ArraySpec:
         return (self.shape == other.shape and self.dtype == other.dtype
                 and _same_bound(self.low, other.low) and _same_bound(self.high, other.high))
 
-    __hash__ = None  # mutable numpy bounds: not hashable
+    # Not hashable (mutable numpy bounds): defining __eq__ sets __hash__ to None, and eq=False
+    # keeps the dataclass from adding one back.
 
 
 def _same_bound(a: np.ndarray | None, b: np.ndarray | None) -> bool:
@@ -76,6 +77,25 @@ class TaskSpec:
     occupancy_map: ArraySpec | None = None
     map_grid: MapGrid | None = None
     success_reward: float = 1.0
+
+    def __post_init__(self) -> None:
+        if (self.occupancy_map is None) != (self.map_grid is None):
+            raise ValueError(f"task '{self.name}': occupancy_map and map_grid go together (give both or neither)")
+        if self.occupancy_map is not None and self.map_grid is not None \
+                and tuple(self.occupancy_map.shape[-2:]) != tuple(self.map_grid.size):
+            raise ValueError(f"task '{self.name}': occupancy_map {self.occupancy_map.shape} does not match "
+                             f"map_grid.size {self.map_grid.size}")
+
+    def require_map_grid(self) -> MapGrid:
+        """The map's geometry, for code that runs on map tasks only; ValueError for a vector task."""
+        if self.map_grid is None:
+            raise ValueError(f"task '{self.name}' has no occupancy map")
+        return self.map_grid
+
+    def map_size(self) -> tuple[int, int]:
+        """``(rows, cols)`` of the occupancy map; ValueError for a vector task."""
+        rows, cols = self.require_map_grid().size
+        return rows, cols
 
 
 @dataclass(frozen=True)

@@ -18,16 +18,16 @@ from mtasp.learning.maps import pack_map, packed_size, unpack_map
 from mtasp.learning.rewards import RewardTable
 from mtasp.spec import pb
 from mtasp.tasks.base import StartState, TaskObservation, TaskSpec
-from mtasp.trial.turn import Mode, PhaseEnd, Role, Tick, TurnConfig, TurnOutcome
+from mtasp.trial.turn import LEARNERS, Mode, PhaseEnd, Role, Tick, TurnConfig, TurnOutcome
 
 FLOAT32 = np.dtype("<f4")
 
-ROLE_TO_PHASE: dict[Role | None, int] = {
+ROLE_TO_PHASE: dict[Role | None, pb.Phase] = {
     "teacher": pb.PHASE_TEACHER, "student": pb.PHASE_STUDENT, "intern": pb.PHASE_INTERN, None: pb.PHASE_DONE,
 }
-PHASE_TO_ROLE: dict[int, Role | None] = {phase: role for role, phase in ROLE_TO_PHASE.items()}
-MODE_TO_PB: dict[Mode, int] = {"train": pb.MODE_TRAIN, "eval": pb.MODE_EVAL, "replay": pb.MODE_REPLAY}
-PB_TO_MODE: dict[int, Mode] = {value: mode for mode, value in MODE_TO_PB.items()}
+PHASE_TO_ROLE: dict[pb.Phase, Role | None] = {phase: role for role, phase in ROLE_TO_PHASE.items()}
+MODE_TO_PB: dict[Mode, pb.Mode] = {"train": pb.MODE_TRAIN, "eval": pb.MODE_EVAL, "replay": pb.MODE_REPLAY}
+PB_TO_MODE: dict[pb.Mode, Mode] = {value: mode for mode, value in MODE_TO_PB.items()}
 
 
 class CodecError(ValueError):
@@ -79,13 +79,13 @@ def decode_state(state: pb.State, spec: TaskSpec, desired_goal: np.ndarray | Non
     """A :class:`TaskObservation`; the map's goal channel is drawn from ``desired_goal``."""
     occupancy = None
     packed = packed_map_of(state, spec)
-    if packed is not None:
-        rows, cols = spec.occupancy_map.shape[-2:]
+    if packed is not None and spec.occupancy_map is not None:
+        rows, cols = spec.map_size()
         channels = unpack_map(packed, (rows, cols))
         if desired_goal is None:
             goal_channel = np.zeros((1, rows, cols), dtype=np.uint8)
         else:
-            goal_channel = spec.map_grid.disk(desired_goal.astype(np.float64))[None]
+            goal_channel = spec.require_map_grid().disk(desired_goal.astype(np.float64))[None]
         occupancy = np.concatenate([channels, goal_channel], axis=0).astype(spec.occupancy_map.dtype)
     return TaskObservation(
         vector=decode_array(state.vector, spec.observation.shape, "state.vector"),
@@ -172,13 +172,18 @@ def encode_outcome(outcome: TurnOutcome, error: str = "") -> pb.TrialOutcome:
     return message
 
 
+def _learner_of(phase: pb.Phase, message: pb.TrialOutcome) -> Role:
+    role = PHASE_TO_ROLE.get(phase)
+    if role is None or role not in LEARNERS:
+        raise CodecError(f"outcome.learners: unknown phases {list(message.learners)}")
+    return role
+
+
 def decode_outcome(message: pb.TrialOutcome, spec: TaskSpec) -> TurnOutcome:
     """A :class:`TurnOutcome` (only roles that played get steps, success and rewards)."""
     if message.mode not in PB_TO_MODE:
         raise CodecError(f"outcome.mode: unknown value {message.mode}")
-    learners = tuple(PHASE_TO_ROLE.get(phase) for phase in message.learners)
-    if any(role not in ("student", "intern") for role in learners):
-        raise CodecError(f"outcome.learners: unknown phases {list(message.learners)}")
+    learners = tuple(_learner_of(phase, message) for phase in message.learners)
     outcome = TurnOutcome(
         mode=PB_TO_MODE[message.mode], teacher_index=message.teacher_index, learners=learners,
         start_state=StartState(spec.name, message.start_state),

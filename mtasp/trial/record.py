@@ -17,6 +17,7 @@ a lost or duplicated sample is an error naming the trial, never a silently wrong
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -81,6 +82,18 @@ class TrialRecord:
     def env_steps(self) -> int:
         return sum(self.outcome.steps.values()) if self.outcome is not None else 0
 
+    def require_outcome(self) -> TurnOutcome:
+        """The outcome of a completed trial; :class:`RecordError` for a failed one (check ``error`` first)."""
+        if self.outcome is None:
+            raise RecordError(f"trial {self.trial_id} failed, it has no outcome: {self.error}")
+        return self.outcome
+
+    def require_rollout(self) -> Rollout:
+        """The rollout of a completed trial; :class:`RecordError` for a failed one (check ``error`` first)."""
+        if self.rollout is None:
+            raise RecordError(f"trial {self.trial_id} failed, it has no rollout: {self.error}")
+        return self.rollout
+
 
 class TrialRecorder:
     """Accumulates one trial's samples (:meth:`add`) and rebuilds it (:meth:`finish`).
@@ -132,7 +145,7 @@ class TrialRecorder:
 
     def _close(self, ended: pb.PhaseEnd) -> None:
         role = codec.PHASE_TO_ROLE.get(ended.phase)
-        builder = self._phases.get(role)
+        builder = None if role is None else self._phases.get(role)
         if builder is None or builder.closed or role != self._current:
             raise RecordError(f"trial {self.trial_id}: end of a {role} phase that was not running")
         builder.add_state(ended.state, self.spec)
@@ -141,17 +154,20 @@ class TrialRecorder:
     def finish(self) -> TrialRecord:
         """The :class:`TrialRecord`; a trial without a complete outcome is a failed one."""
         config = self.config
-        common = dict(trial_id=self.trial_id, mode=codec.PB_TO_MODE.get(config.mode, "train"),
-                      episode=config.episode, trial_index=config.trial_index,
-                      episode_trials=config.episode_trials, agent=config.agent or "student",
-                      samples=self.samples)
+        record = partial(TrialRecord, trial_id=self.trial_id, mode=codec.PB_TO_MODE.get(config.mode, "train"),
+                         episode=config.episode, trial_index=config.trial_index,
+                         episode_trials=config.episode_trials, agent=config.agent or "student",
+                         samples=self.samples)
         if self._outcome is None:
-            return TrialRecord(**common, outcome=None, rollout=None,
-                               error="the trial ended without an outcome (the environment failed or the "
-                                     "trial was terminated)")
+            return record(outcome=None, rollout=None,
+                          error="the trial ended without an outcome (the environment failed or the "
+                                "trial was terminated)")
         if not self._outcome.complete:
-            return TrialRecord(**common, outcome=None, rollout=None, error=self._outcome.error)
+            return record(outcome=None, rollout=None,
+                          error=self._outcome.error or "the trial reported an incomplete outcome")
         outcome = codec.decode_outcome(self._outcome, self.spec)
+        if outcome.goal is None:  # every complete turn has one: the teacher's, or eval's / replay's
+            raise RecordError(f"trial {self.trial_id}: the outcome is complete but has no goal")
         phases = {role: self._checked_phase(role, outcome) for role in self._phases}
         rollout = Rollout(
             episode=config.episode, teacher_index=outcome.teacher_index, start_state=outcome.start_state,
@@ -160,8 +176,8 @@ class TrialRecorder:
             student_success=outcome.success.get("student", False),
             intern_success=outcome.success.get("intern", False),
         )
-        versions = {role: int(phase.policy_versions[0]) for role, phase in phases.items()}
-        return TrialRecord(**common, outcome=outcome, rollout=rollout, policy_versions=versions)
+        versions: dict[str, int] = {role: int(builder.versions[0]) for role, builder in self._phases.items()}
+        return record(outcome=outcome, rollout=rollout, policy_versions=versions)
 
     def _checked_phase(self, role: Role, outcome: TurnOutcome) -> Phase:
         builder = self._phases[role]

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from mtasp.learning.rewards import RewardTable
-from mtasp.tasks.base import GoalTask, StartState, TaskObservation, check_goal
+from mtasp.tasks.base import GoalTask, GoalValidity, StartState, TaskObservation, check_goal
 
 Role = Literal["teacher", "student", "intern"]
 Mode = Literal["train", "eval", "replay"]
@@ -60,8 +60,14 @@ class TurnConfig:
             raise ValueError("train turns need the student (the teacher's reward depends on it)")
         if self.mode == "eval" and self.learners != ("student",):
             raise ValueError("eval turns have the student alone")
-        if self.mode == "replay" and (self.replay_start_state is None or self.replay_goal is None):
+        if self.mode == "replay":
+            self.replay_inputs()
+
+    def replay_inputs(self) -> tuple[StartState, np.ndarray]:
+        """The recorded s0 and goal that a replay turn plays from."""
+        if self.replay_start_state is None or self.replay_goal is None:
             raise ValueError("replay turns need replay_start_state and replay_goal")
+        return self.replay_start_state, self.replay_goal
 
 
 @dataclass(frozen=True)
@@ -119,29 +125,36 @@ class TurnMachine:
         self._role: Role | None = None
         self._step = 0
         self._goal: np.ndarray | None = None
-        self.outcome: TurnOutcome | None = None
+        self._outcome: TurnOutcome | None = None
 
     # ------------------------------------------------------------------ public
 
+    @property
+    def outcome(self) -> TurnOutcome:
+        """What happened so far (complete once a tick is ``done``); there is none before :meth:`start`."""
+        if self._outcome is None:
+            raise RuntimeError("the turn has not started: call start() first")
+        return self._outcome
+
     def start(self) -> Tick:
         """Set up s0 (and the goal where it is known) and return the first tick."""
-        if self.outcome is not None:
+        if self._outcome is not None:
             raise RuntimeError("a TurnMachine runs one turn; build a new one")
         config = self.config
         if config.mode == "replay":
-            self.task.restore(config.replay_start_state)
-            s0 = config.replay_start_state
+            s0 = config.replay_inputs()[0]
+            self.task.restore(s0)
         else:
             s0 = self.task.reset(config.seed)
         teacher_index = config.teacher_index if config.mode == "train" else -1
-        self.outcome = TurnOutcome(config.mode, teacher_index, s0, learners=config.learners)
+        self._outcome = TurnOutcome(config.mode, teacher_index, s0, learners=config.learners)
         if config.mode == "train":
             self._phases = ["teacher", *config.learners]
             return self._begin("teacher")
         if config.mode == "eval":
             goal = self.task.sample_random_goal(np.random.default_rng(config.seed))
         else:
-            goal = config.replay_goal
+            goal = config.replay_inputs()[1]
         self._set_goal(check_goal(goal, self.task.spec.goal), self.task.goal_validity(goal))
         self._phases = list(config.learners)
         return self._begin(self._phases[0], restore=False)
@@ -160,7 +173,7 @@ class TurnMachine:
             self._set_goal(goal, self.task.goal_validity(goal))
             ended = PhaseEnd(role, observation, terminated=False, truncated=True)
             return self._next_phase(ended)
-        reached = bool(self.task.is_success(observation.achieved_goal, self._goal))
+        reached = bool(self.task.is_success(observation.achieved_goal, self._learner_goal()))
         if not reached and self._step < self.config.student_steps:
             return Tick(role, self._step, observation)
         self.outcome.success[role] = reached
@@ -186,7 +199,12 @@ class TurnMachine:
 
     # ------------------------------------------------------------------ phases
 
-    def _set_goal(self, goal: np.ndarray, validity) -> None:
+    def _learner_goal(self) -> np.ndarray:
+        if self._goal is None:  # _begin gives every learner phase the goal set before it
+            raise RuntimeError("a learner phase is running without a goal")
+        return self._goal
+
+    def _set_goal(self, goal: np.ndarray, validity: GoalValidity) -> None:
         self._goal = np.asarray(goal, dtype=np.float32)
         self.outcome.goal = self._goal.copy()
         self.outcome.goal_valid = bool(validity.valid)
