@@ -21,17 +21,17 @@ from mtasp.sdk.context import Offload
 from mtasp.spec import pb
 from mtasp.tasks.pool import TaskPool
 from mtasp.trial import codec
-from mtasp.trial.turn import LEARNERS, Tick, TurnMachine
+from mtasp.trial.turn import LEARNERS, Role, Tick, TurnMachine
 
 log = logging.getLogger("mtasp.environment")
 
 
 # Learners that may be missing from a trial (a client intern that never joined, or left):
 # the orchestrator marks their actions unavailable, and they leave the turn (TurnMachine.leave).
-OPTIONAL_LEARNERS = ("intern",)
+OPTIONAL_LEARNERS: tuple[Role, ...] = ("intern",)
 
 
-def _leave(machine: TurnMachine, roles: list[str]) -> Tick | None:
+def _leave(machine: TurnMachine, roles: list[Role]) -> Tick | None:
     """Let ``roles`` leave the turn; the next tick if the acting one was among them."""
     ticks = [machine.leave(role) for role in roles]
     return next((tick for tick in ticks if tick is not None), None)
@@ -86,7 +86,8 @@ class EnvironmentService:
                    indices: dict[str, int], names: dict[str, str]) -> None:
         spec = machine.task.spec
         async for event in session.all_events():
-            if tick.done:
+            acting = tick.role
+            if acting is None:
                 continue  # ended: the SDK wants the implementation to run until the final event
             if event.type == cogment.EventType.ENDING:
                 raise TrialFailure("the trial was terminated before the turn finished")
@@ -98,9 +99,9 @@ class EnvironmentService:
             if left is not None:
                 tick = left  # the acting (optional) learner left: its phase ended, its action is void
             else:
-                received = event.actions[indices[tick.role]]
+                received = event.actions[indices[acting]]
                 if received.status != cogment.ActorStatus.ACTIVE or received.action is None:
-                    raise TrialFailure(f"the {tick.role} actor did not act at step {tick.step} "
+                    raise TrialFailure(f"the {acting} actor did not act at step {tick.step} "
                                        f"({received.status.name})")
                 values = codec.decode_action(received.action, spec)
                 tick = await self.offload(machine.step, values)

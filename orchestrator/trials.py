@@ -20,7 +20,7 @@ from mtasp.spec import cog_settings, pb
 from mtasp.tasks.base import TaskSpec
 from mtasp.trial import codec
 from mtasp.trial.plan import TrialPlan
-from mtasp.trial.turn import TurnConfig
+from mtasp.trial.turn import Role, TurnConfig
 
 ENVIRONMENT_NAME = "env"
 CLIENT_ENDPOINT = "cogment://client"
@@ -47,7 +47,7 @@ def trial_parameters(plan: TrialPlan, config: RunConfig, spec: TaskSpec, run_id:
     """
     c = config.curriculum
     train = plan.mode == "train"
-    learners = ("student", "intern") if train and c.train_intern else ("student",)
+    learners: tuple[Role, ...] = ("student", "intern") if train and c.train_intern else ("student",)
     turn = TurnConfig(mode=plan.mode, seed=plan.seed, teacher_steps=c.teacher_steps,
                       student_steps=c.student_steps, learners=learners,
                       rewards=RewardTable.from_config(c, spec), teacher_index=max(plan.teacher_index, 0),

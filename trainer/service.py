@@ -62,14 +62,17 @@ class TrainerService:
         except (RecordError, CodecError) as error:
             if termination is None:
                 await self.core.fail(f"trial {session.trial_id}: {error}")
-                return
-            record = None  # samples cut short by the hard end
-        if termination is not None and (record is None or record.outcome is None):
-            mode = codec.PB_TO_MODE.get(config.mode, "train")
-            lost = LostTrial(session.trial_id, mode, config.episode, config.trial_index, termination)
-            await self.core.lost(lost, recorder.samples)
+            else:  # samples cut short by the hard end
+                await self._lost(session.trial_id, config, termination, recorder.samples)
+            return
+        if termination is not None and record.outcome is None:
+            await self._lost(session.trial_id, config, termination, recorder.samples)
             return
         await self.core.record(record)
+
+    async def _lost(self, trial_id: str, config: pb.TrialConfig, termination: str, samples: int) -> None:
+        mode = codec.PB_TO_MODE.get(config.mode, "train")
+        await self.core.lost(LostTrial(trial_id, mode, config.episode, config.trial_index, termination), samples)
 
     async def drain(self, timeout_s: float) -> None:
         """Wait (bounded) for the trials still streaming samples to finish."""

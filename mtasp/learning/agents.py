@@ -135,7 +135,11 @@ class Agent:
                 "next_pooled_map": pool_packed(self.spec, self.block, transitions["next_map"])}
 
     def vector_input(self, vector: np.ndarray, goal: np.ndarray | None) -> torch.Tensor:
-        parts = [vector, goal] if self.goal_conditioned else [vector]
+        parts = [vector]
+        if self.goal_conditioned:
+            if goal is None:
+                raise ValueError(f"agent {self.name} ({self.role}) is goal-conditioned: its inputs need goals")
+            parts.append(goal)
         return torch.from_numpy(np.concatenate(parts, axis=1)).to(self.device)
 
     def map_inputs(self, data: Transitions, keys: tuple[str, ...],
@@ -149,7 +153,7 @@ class Agent:
             return [None] * len(keys)
         goal = goal if self.goal_conditioned else None
         disks = None if goal is None else pooled_goal_disks(self.spec.require_map_grid(), goal, self.block)
-        out = []
+        out: list[torch.Tensor | None] = []
         for key in keys:
             if f"pooled_{key}" in data:
                 pooled = unpack_pooled(self.spec, self.block, data[f"pooled_{key}"])

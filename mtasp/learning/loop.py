@@ -57,16 +57,24 @@ class _PhaseRecorder:
 
     def build(self, desired_goal: np.ndarray | None, terminated: bool, truncated: bool) -> Phase:
         obs = self.observations
-        maps = None
-        if obs[0].occupancy_map is not None:
-            maps = pack_map(np.stack([o.occupancy_map[:2] for o in obs]))
         return Phase(
             vectors=np.stack([o.vector for o in obs]).astype(np.float32),
             achieved_goals=np.stack([o.achieved_goal for o in obs]).astype(np.float32),
-            actions=np.stack(self.actions).astype(np.float32), maps=maps,
+            actions=np.stack(self.actions).astype(np.float32), maps=_packed_maps(obs),
             desired_goal=None if desired_goal is None else np.asarray(desired_goal, np.float32).copy(),
             terminated=terminated, truncated=truncated,
             policy_versions=np.asarray(self.versions, dtype=np.int64))
+
+
+def _packed_maps(observations: list[TaskObservation]) -> np.ndarray | None:
+    """The phase's car and obstacle channels, packed; None for a vector task."""
+    maps = [o.occupancy_map for o in observations]
+    if maps[0] is None:
+        return None
+    present = [m[:2] for m in maps if m is not None]
+    if len(present) != len(maps):
+        raise ValueError("a phase's observations must all carry an occupancy map, or none")
+    return pack_map(np.stack(present))
 
 
 def run_turn(task: GoalTask, turn: TurnConfig, policies: dict[str, Policy], explore_sigma: float,
@@ -74,10 +82,13 @@ def run_turn(task: GoalTask, turn: TurnConfig, policies: dict[str, Policy], expl
     """Play one turn with ``policies`` (role -> Policy); the outcome and each role's phase."""
     machine = TurnMachine(task, turn)
     tick = machine.start()
-    recorders: dict[Role, _PhaseRecorder] = {tick.role: _PhaseRecorder([tick.observation])}
+    recorders: dict[Role, _PhaseRecorder] = {}
     phases: dict[Role, Phase] = {}
-    while not tick.done:
-        role, policy = tick.role, policies[tick.role]
+    while tick.role is not None:
+        role = tick.role
+        if role not in recorders:  # the first tick of its phase
+            recorders[role] = _PhaseRecorder([tick.observation])
+        policy = policies[role]
         action = policy.act(tick.observation, explore_sigma, rng)
         recorders[role].actions.append(action)
         recorders[role].versions.append(policy.version)
@@ -87,8 +98,6 @@ def run_turn(task: GoalTask, turn: TurnConfig, policies: dict[str, Policy], expl
             recorders[ended.role].observations.append(ended.observation)
             goal = None if ended.role == "teacher" else machine.outcome.goal
             phases[ended.role] = recorders[ended.role].build(goal, ended.terminated, ended.truncated)
-            if not tick.done:
-                recorders[tick.role] = _PhaseRecorder([tick.observation])
         else:
             recorders[role].observations.append(tick.observation)
     return machine.outcome, phases
@@ -103,20 +112,20 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
     learners: tuple[Role, ...] = ("student", "intern") if intern_policy is not None else ("student",)
     if intern_policy is not None:
         policies["intern"] = intern_policy
-    steps = dict(teacher_steps=curriculum.teacher_steps, student_steps=curriculum.student_steps)
+    steps = curriculum.teacher_steps, curriculum.student_steps
     rewards = RewardTable.from_config(curriculum, task.spec)
     if teacher_policy is not None:
         policies["teacher"] = teacher_policy
-        turn = TurnConfig("train", seed, learners=learners, rewards=rewards, teacher_index=teacher_index,
-                          **steps)
+        turn = TurnConfig("train", seed, *steps, learners=learners, rewards=rewards,
+                          teacher_index=teacher_index)
     else:
         start = task.reset(seed)
-        turn = TurnConfig("replay", seed, learners=learners, rewards=rewards, replay_start_state=start,
-                          replay_goal=task.sample_random_goal(rng), **steps)
+        turn = TurnConfig("replay", seed, *steps, learners=learners, rewards=rewards,
+                          replay_start_state=start, replay_goal=task.sample_random_goal(rng))
         teacher_index = -1
     outcome, phases = run_turn(task, turn, policies, explore_sigma, rng)
     return Rollout(
-        episode=episode, teacher_index=teacher_index, start_state=outcome.start_state, goal=outcome.goal,
+        episode=episode, teacher_index=teacher_index, start_state=outcome.start_state, goal=outcome.require_goal(),
         goal_valid=outcome.goal_valid, invalid_reason=outcome.invalid_reason,
         teacher=phases.get("teacher"), student=phases.get("student"), intern=phases.get("intern"),
         student_success=outcome.success.get("student", False),
@@ -236,7 +245,8 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
         save_config(config, out / "config.yaml")
     rows: list[dict] = []
     goals: list[np.ndarray] = []
-    start, last = time.perf_counter(), {}
+    start = time.perf_counter()
+    last: dict[str, float] = {}
     c = config.curriculum
     for episode in range(c.episodes + 1):
         spent = 0 < c.student_step_budget <= learner.counters["student_env_steps"]

@@ -56,6 +56,10 @@ class RunningNormalizer(nn.Module):
     updated only by the learner (:meth:`update`), never by a forward pass.
     """
 
+    count: torch.Tensor  # buffers (register_buffer), declared for the type checker
+    mean: torch.Tensor
+    var: torch.Tensor
+
     def __init__(self, size: int, clip: float, enabled: bool = True) -> None:
         super().__init__()
         self.clip, self.enabled = clip, enabled

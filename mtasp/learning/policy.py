@@ -27,14 +27,17 @@ def observation_inputs(spec: TaskSpec, role: str, observation: TaskObservation,
     same input.
     """
     parts = [observation.vector]
+    goal = None
     if is_goal_conditioned(role):
         if observation.desired_goal is None:
             raise ValueError(f"the {role} needs an observation with a desired goal")
+        goal = observation.desired_goal[None]
         parts.append(observation.desired_goal)
     vector = torch.from_numpy(np.concatenate(parts).astype(np.float32))[None]
     if spec.occupancy_map is None:
         return vector, None
-    goal = observation.desired_goal[None] if is_goal_conditioned(role) else None
+    if observation.occupancy_map is None:
+        raise ValueError(f"task '{spec.name}' has maps but the observation has none")
     maps = network_maps(spec, block, np.asarray(observation.occupancy_map[None, :2], dtype=np.uint8), goal)
     return vector, torch.from_numpy(maps).to(torch.float32)
 

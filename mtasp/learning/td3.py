@@ -42,6 +42,14 @@ class TensorBatch:
     bc_target: torch.Tensor | None = None
     bc_mask: torch.Tensor | None = None
 
+    def behaviour_cloning(self) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor] | None:
+        """``(bc_vector, bc_maps, bc_target, bc_mask)``, or None when the batch has no BC term."""
+        if self.bc_target is None:
+            return None
+        if self.bc_vector is None or self.bc_mask is None:
+            raise ValueError("a batch with bc_target needs bc_vector and bc_mask too")
+        return self.bc_vector, self.bc_maps, self.bc_target, self.bc_mask
+
 
 def smoothed_target_actions(policy_target: PolicyNet, vector: torch.Tensor, maps: torch.Tensor | None,
                             noise_std: float, noise_clip: float,
@@ -68,10 +76,10 @@ def td_target(reward: torch.Tensor, terminated: torch.Tensor, truncated: torch.T
 @torch.no_grad()
 def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
     """target <- tau * online + (1 - tau) * target for parameters; buffers are copied."""
-    for t, o in zip(target.parameters(), online.parameters(), strict=True):
-        t.lerp_(o, tau)
-    for t, o in zip(target.buffers(), online.buffers(), strict=True):
-        t.copy_(o)  # normaliser statistics are not learnt: the target uses the same ones
+    for param, online_param in zip(target.parameters(), online.parameters(), strict=True):
+        param.lerp_(online_param, tau)
+    for buffer, online_buffer in zip(target.buffers(), online.buffers(), strict=True):
+        buffer.copy_(online_buffer)  # normaliser statistics are not learnt: the target uses the same ones
 
 
 def bc_loss(actions: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -95,7 +103,7 @@ class TD3:
         self.updates = 0          # critic updates so far
         self.actor_updates = 0
 
-    def networks(self) -> dict[str, nn.Module]:
+    def networks(self) -> dict[str, PolicyNet | CriticNet]:
         return {"policy": self.policy, "critic": self.critic,
                 "policy_target": self.policy_target, "critic_target": self.critic_target}
 
@@ -137,8 +145,10 @@ class TD3:
         penalty = (actions ** 2).mean()
         loss = -q1.mean() + self.config.action_l2 * penalty
         metrics = {"actor_q": float(q1.mean().detach()), "action_l2": float(penalty.detach())}
-        if bc_weight > 0.0 and batch.bc_target is not None:
-            bc = bc_loss(self.policy(batch.bc_vector, batch.bc_maps), batch.bc_target, batch.bc_mask)
+        cloning = batch.behaviour_cloning() if bc_weight > 0.0 else None
+        if cloning is not None:
+            bc_vector, bc_maps, bc_target, bc_mask = cloning
+            bc = bc_loss(self.policy(bc_vector, bc_maps), bc_target, bc_mask)
             loss = loss + bc_weight * bc
             metrics["bc_loss"] = float(bc.detach())
         self.policy_optimizer.zero_grad(set_to_none=True)

@@ -48,6 +48,7 @@ from mtasp.trial.plan import evaluation_due, evaluation_trials
 from mtasp.trial.record import TrialRecord
 from mtasp.trial.reports import LostTrial, TrialReport, evaluation_key
 from mtasp.trial.rollout import Rollout
+from mtasp.trial.turn import Role
 
 log = logging.getLogger("mtasp.trainer")
 Publish = Callable[[Mapping[str, bytes], Announcement], Awaitable[None]]
@@ -71,7 +72,7 @@ class TrainerCore:
         self.task = make_task(config.task) if task is None else task
         self.learner = MTASPLearner(self.task.spec, config.algorithm(), success_fn=self.task.is_success)
         # The phases this trainer learns from; a client intern's (docs/interns.md) are its own business.
-        self.trained_roles: tuple[str, ...] = ("teacher", "student", *(("intern",) if
+        self.trained_roles: tuple[Role, ...] = ("teacher", "student", *(("intern",) if
                                                                       config.curriculum.train_intern else ()))
         restored = load_checkpoint(self.run_dir, self.learner) if point and point.has_checkpoint else None
         state = restored or TrainerState()

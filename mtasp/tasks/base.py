@@ -21,24 +21,33 @@ import abc
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class ArraySpec:
-    """Shape, dtype and (optional) bounds of one array."""
+    """Shape, dtype and (optional) bounds of one array.
+
+    It takes any dtype-like and any array-like bounds (a scalar broadcasts) and stores them
+    as an ``np.dtype`` and arrays of ``shape``.
+    """
 
     shape: tuple[int, ...]
     dtype: np.dtype
-    low: np.ndarray | None = None
-    high: np.ndarray | None = None
+    low: np.ndarray | None
+    high: np.ndarray | None
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "dtype", np.dtype(self.dtype))
-        for bound in ("low", "high"):
-            value = getattr(self, bound)
-            if value is not None:
-                object.__setattr__(self, bound, np.broadcast_to(
-                    np.asarray(value, dtype=self.dtype), self.shape).copy())
+    def __init__(self, shape: tuple[int, ...], dtype: npt.DTypeLike,
+                 low: npt.ArrayLike | None = None, high: npt.ArrayLike | None = None) -> None:
+        object.__setattr__(self, "shape", shape)
+        object.__setattr__(self, "dtype", np.dtype(dtype))
+        object.__setattr__(self, "low", self._bound(low))
+        object.__setattr__(self, "high", self._bound(high))
+
+    def _bound(self, value: npt.ArrayLike | None) -> np.ndarray | None:
+        if value is None:
+            return None
+        return np.broadcast_to(np.asarray(value, dtype=self.dtype), self.shape).copy()
 
     @property
     def size(self) -> int:
@@ -80,7 +89,8 @@ class TaskSpec:
 
     def __post_init__(self) -> None:
         if (self.occupancy_map is None) != (self.map_grid is None):
-            raise ValueError(f"task '{self.name}': occupancy_map and map_grid go together (give both or neither)")
+            raise ValueError(f"task '{self.name}': occupancy_map and map_grid go together "
+                             "(give both or neither)")
         if self.occupancy_map is not None and self.map_grid is not None \
                 and tuple(self.occupancy_map.shape[-2:]) != tuple(self.map_grid.size):
             raise ValueError(f"task '{self.name}': occupancy_map {self.occupancy_map.shape} does not match "

@@ -34,7 +34,9 @@ GYM_IDS: dict[str, str] = {
 
 
 def _box(spec: ArraySpec) -> spaces.Box:
-    if spec.low is None:
+    low: float | np.ndarray
+    high: float | np.ndarray
+    if spec.low is None or spec.high is None:
         info = np.iinfo(spec.dtype) if np.issubdtype(spec.dtype, np.integer) else None
         low, high = (info.min, info.max) if info else (-np.inf, np.inf)
     else:
@@ -68,7 +70,7 @@ class GoalTaskEnv(gym.Env):
         self.task, self.horizon, self.render_mode = task, int(horizon), render_mode
         spec = task.spec
         goal_space = _box(spec.goal)
-        observation = {"observation": _box(spec.observation), "achieved_goal": goal_space,
+        observation: dict[str, spaces.Space] = {"observation": _box(spec.observation), "achieved_goal": goal_space,
                        "desired_goal": goal_space}
         if spec.occupancy_map is not None:
             observation["occupancy_map"] = _box(spec.occupancy_map)

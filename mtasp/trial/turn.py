@@ -114,6 +114,12 @@ class TurnOutcome:
     success: dict[str, bool] = field(default_factory=dict)       # learner role -> it reached g
     rewards: dict[str, float] = field(default_factory=dict)      # role that played -> its reward
 
+    def require_goal(self) -> np.ndarray:
+        """The turn's goal, which every turn has once its goal is set (after the teacher, or at start)."""
+        if self.goal is None:
+            raise RuntimeError("the turn has no goal yet")
+        return self.goal
+
 
 class TurnMachine:
     """Runs one turn on ``task``, one action at a time (:meth:`start`, then :meth:`step`)."""

@@ -42,7 +42,7 @@ from mtasp.tasks.driving.arena import Arena, Layout
 from mtasp.tasks.driving.car import CarParams
 from mtasp.tasks.driving.car_body import Car
 from mtasp.tasks.driving.geometry import rasterize_boxes
-from mtasp.tasks.driving.spec import DrivingConfig, driving_spec
+from mtasp.tasks.driving.spec import MAP_CHANNELS, DrivingConfig, driving_spec
 
 WALL_HEIGHT = 0.5
 LAYOUT_ATTEMPTS = 100
@@ -76,16 +76,17 @@ class DrivingTask(GoalTask):
         config, car = config or DrivingConfig(), car or CarParams()
         self.arena, self.config, self.car_params = arena, config, car
         self.spec = driving_spec(name, arena, config, car)
+        self._grid = self.spec.require_map_grid()  # a driving task always has its map
         self.coverage_grid = CoverageGrid(low=np.full(2, -arena.interior), high=np.full(2, arena.interior),
                                           bins=(config.coverage_bins, config.coverage_bins))
         self._rng = np.random.default_rng(seed)
         self._client = pb.connect(pb.DIRECT)
         self._finalizer = weakref.finalize(self, _disconnect, self._client)
         self._build_world()
-        self._static_channel = rasterize_boxes(self.spec.map_grid, arena.static_boxes)
+        self._static_channel = rasterize_boxes(self._grid, arena.static_boxes)
         self._cache: OrderedDict[bytes, _LayoutCache] = OrderedDict()
         self._goal: np.ndarray | None = None
-        self._goal_channel = np.zeros(self.spec.map_grid.size, dtype=np.uint8)
+        self._goal_channel = np.zeros(self._grid.size, dtype=np.uint8)
         self._layout: _LayoutCache | None = None
 
     # -- world ---------------------------------------------------------------------------------
@@ -142,7 +143,7 @@ class DrivingTask(GoalTask):
             raise ValueError(f"start state has {len(layout.obstacles)} obstacles, this task has "
                              f"{len(self.obstacle_bodies)}")
         boxes = self.arena.obstacle_boxes(layout.obstacles)
-        channel = rasterize_boxes(self.spec.map_grid, boxes, self._static_channel.copy())
+        channel = rasterize_boxes(self._grid, boxes, self._static_channel.copy())
         entry = self._cache[state.data] = _LayoutCache(layout, boxes, channel)
         if len(self._cache) > self.config.state_cache:
             self._cache.popitem(last=False)
@@ -184,10 +185,10 @@ class DrivingTask(GoalTask):
     def set_goal(self, goal: np.ndarray | None) -> None:
         if goal is None:
             self._goal = None
-            self._goal_channel = np.zeros(self.spec.map_grid.size, dtype=np.uint8)
+            self._goal_channel = np.zeros(self._grid.size, dtype=np.uint8)
         else:
             self._goal = check_goal(goal, self.spec.goal)
-            self._goal_channel = self.spec.map_grid.disk(self._goal)
+            self._goal_channel = self._grid.disk(self._goal)
 
     def step(self, action: np.ndarray) -> TaskObservation:
         throttle, steering = check_action(action, self.spec.action)
@@ -203,9 +204,9 @@ class DrivingTask(GoalTask):
         vector = np.array([x, y, math.sin(yaw), math.cos(yaw), forward, lateral, yaw_rate, steer],
                           dtype=np.float32)
         np.clip(vector, self.spec.observation.low, self.spec.observation.high, out=vector)
-        maps = np.empty(self.spec.occupancy_map.shape, dtype=np.uint8)
+        maps = np.empty((len(MAP_CHANNELS), *self._grid.size), dtype=np.uint8)
         maps[0] = 0
-        rasterize_boxes(self.spec.map_grid, self.footprint(), maps[0])
+        rasterize_boxes(self._grid, self.footprint(), maps[0])
         maps[1] = layout.obstacle_channel
         maps[2] = self._goal_channel
         return TaskObservation(vector=vector, achieved_goal=vector[:2].copy(),
