@@ -72,7 +72,8 @@ class TrainerService:
 
     async def _lost(self, trial_id: str, config: pb.TrialConfig, termination: str, samples: int) -> None:
         mode = codec.PB_TO_MODE.get(config.mode, "train")
-        await self.core.lost(LostTrial(trial_id, mode, config.episode, config.trial_index, termination), samples)
+        lost = LostTrial(trial_id, mode, config.episode, config.trial_index, termination)
+        await self.core.lost(lost, samples)
 
     async def drain(self, timeout_s: float) -> None:
         """Wait (bounded) for the trials still streaming samples to finish."""

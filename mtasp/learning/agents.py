@@ -138,7 +138,8 @@ class Agent:
         parts = [vector]
         if self.goal_conditioned:
             if goal is None:
-                raise ValueError(f"agent {self.name} ({self.role}) is goal-conditioned: its inputs need goals")
+                raise ValueError(f"agent {self.name} ({self.role}) is goal-conditioned: "
+                                 "its inputs need goals")
             parts.append(goal)
         return torch.from_numpy(np.concatenate(parts, axis=1)).to(self.device)
 

@@ -125,7 +125,8 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
         teacher_index = -1
     outcome, phases = run_turn(task, turn, policies, explore_sigma, rng)
     return Rollout(
-        episode=episode, teacher_index=teacher_index, start_state=outcome.start_state, goal=outcome.require_goal(),
+        episode=episode, teacher_index=teacher_index, start_state=outcome.start_state,
+        goal=outcome.require_goal(),
         goal_valid=outcome.goal_valid, invalid_reason=outcome.invalid_reason,
         teacher=phases.get("teacher"), student=phases.get("student"), intern=phases.get("intern"),
         student_success=outcome.success.get("student", False),

@@ -20,6 +20,10 @@ from mtasp.config.algorithm import TD3Config
 from mtasp.learning.networks import CriticNet, PolicyNet
 
 
+# The behaviour-cloning term's inputs: states (vector, maps), target actions, row mask.
+BehaviourCloning = tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor]
+
+
 @dataclass
 class TensorBatch:
     """One minibatch as tensors. Actions are normalised to [-1, 1].
@@ -42,7 +46,7 @@ class TensorBatch:
     bc_target: torch.Tensor | None = None
     bc_mask: torch.Tensor | None = None
 
-    def behaviour_cloning(self) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor] | None:
+    def behaviour_cloning(self) -> BehaviourCloning | None:
         """``(bc_vector, bc_maps, bc_target, bc_mask)``, or None when the batch has no BC term."""
         if self.bc_target is None:
             return None
