@@ -19,7 +19,6 @@ from torch import nn
 from mtasp.config.algorithm import TD3Config
 from mtasp.learning.networks import CriticNet, PolicyNet
 
-
 # The behaviour-cloning term's inputs: states (vector, maps), target actions, row mask.
 BehaviourCloning = tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor]
 

@@ -70,9 +70,8 @@ class GoalTaskEnv(gym.Env):
         self.task, self.horizon, self.render_mode = task, int(horizon), render_mode
         spec = task.spec
         goal_space = _box(spec.goal)
-        observation: dict[str, spaces.Space] = {"observation": _box(spec.observation),
-                                                "achieved_goal": goal_space,
-                       "desired_goal": goal_space}
+        observation: dict[str, spaces.Space] = {
+            "observation": _box(spec.observation), "achieved_goal": goal_space, "desired_goal": goal_space}
         if spec.occupancy_map is not None:
             observation["occupancy_map"] = _box(spec.occupancy_map)
         self.observation_space = spaces.Dict(observation)
