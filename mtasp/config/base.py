@@ -47,6 +47,10 @@ class ConfigBase:
     prefixes the path of the enclosing config.
     """
 
+    # Set by @dataclass on each subclass; declared so that the type checker knows a config
+    # class is a dataclass (dataclasses.fields, from_dict).
+    __dataclass_fields__: typing.ClassVar[dict[str, dataclasses.Field[Any]]]
+
     def __post_init__(self) -> None:
         self.validate()
 
@@ -89,7 +93,7 @@ def _type_name(annotation: Any) -> str:
 def _convert(annotation: Any, value: Any, path: str) -> Any:
     """Check ``value`` against ``annotation`` and convert it (lists -> tuples, int -> float)."""
     origin = typing.get_origin(annotation)
-    if dataclasses.is_dataclass(annotation):
+    if isinstance(annotation, type) and issubclass(annotation, ConfigBase):  # a nested config
         return from_dict(annotation, value, path)
     if origin in (Union, types.UnionType):
         options = typing.get_args(annotation)

@@ -161,7 +161,7 @@ class RunConfig(MTASPConfig):
 def valid_endpoint(url: str) -> bool:
     """``grpc://host:port`` with a port in 1..65535."""
     match = _ENDPOINT.match(url)
-    return bool(match) and 0 < int(match.group(1)) < 65536
+    return match is not None and 0 < int(match.group(1)) < 65536
 
 
 def preset_names() -> list[str]:
