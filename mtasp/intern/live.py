@@ -55,16 +55,17 @@ from mtasp.run.plots import plot_run
 from mtasp.sdk.context import Offload, check_reachable
 from mtasp.sdk.model_sync import model_id
 from mtasp.spec import pb
-from mtasp.tasks.base import TaskObservation
+from mtasp.tasks.base import GoalTask, TaskObservation
 from mtasp.tasks.catalog import task_spec
 from mtasp.trial import codec
 from mtasp.trial.record import RecordError, TrialRecorder
 from mtasp.trial.rollout import Rollout
+from mtasp.trial.turn import Role
 
 log = logging.getLogger("mtasp.intern")
 STATS_FILE = "stats.json"
 CHECKPOINT_DIR = "checkpoint"
-ROLE = "intern"
+ROLE: Role = "intern"
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,7 @@ class InternLearner:
         c = run.config.curriculum
         self.attempts_per_update = c.n_teachers * c.goals_per_teacher
         self._since_update: list[bool] = []
-        self._task = None
+        self._task: GoalTask | None = None
 
     def resume(self, directory: Path) -> bool:
         """Start from an earlier intern's saved weights in ``directory``, if any (buffers start empty)."""
@@ -199,9 +200,10 @@ class InternLearner:
 
         if self._task is None:
             self._task = make_task(self.run.config.task)
+        task = self._task
         c = self.run.config.curriculum
         seeds = evaluation_seeds(self.run.config.algorithm())
-        return evaluate(self._task, self.policy, c.eval_episodes, c.student_steps, seeds)
+        return evaluate(task, self.policy, c.eval_episodes, c.student_steps, seeds)
 
     async def evaluate(self) -> float:
         """The success rate of the current policy on the run's evaluation goals."""
@@ -334,7 +336,7 @@ class LiveIntern:
             if event.observation is None:
                 continue
             message: pb.Observation = event.observation.observation
-            actions = {}
+            actions: dict[str, pb.Action] = {}
             if event.type == cogment.EventType.ACTIVE:
                 if codec.message_role(message) == ROLE:
                     values, version = await self.learner.act(codec.decode_observation(message, spec),
@@ -395,7 +397,7 @@ class LiveIntern:
         atomic_write(self.run.out_dir / STATS_FILE, text.encode(), durable=False)
 
 
-def _student_evals(run_dir: Path) -> list[dict[str, str]]:
+def _student_evals(run_dir: Path) -> list[dict[str, float | int | str]]:
     return [row for row in read_table(run_dir, "eval") if row.get("success_rate", "") != ""]
 
 

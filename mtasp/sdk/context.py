@@ -17,7 +17,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import sys
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar
 
@@ -93,7 +93,7 @@ async def serve_service(context: cogment.Context, service: Any, port: int) -> No
         service.close()
 
 
-def run_service(name: str, serving: Awaitable[None]) -> int:
+def run_service(name: str, serving: Coroutine[Any, Any, None]) -> int:
     """Run the coroutine ``serving`` to its end; the exit status: 0, or 2 after an ``OSError``."""
     try:
         asyncio.run(serving)
