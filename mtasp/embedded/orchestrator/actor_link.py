@@ -65,7 +65,7 @@ class ActorLink:
         self._rewards: dict[int, common_pb2.Reward] = {}  # tick -> sources waiting to go out
 
     # ---- sends ---------------------------------------------------------------------------
-    def init_input(self) -> ActorInput:
+    def init_input(self) -> common_pb2.ActorRunTrialInput:
         message = ActorInput(state=NORMAL)
         init = message.init_input
         init.actor_name = self.name
@@ -148,7 +148,8 @@ class ActorLink:
         elif state == LAST_ACK:
             self.last_ack.set()
         elif state == HEARTBEAT:
-            self.outbox.send(ActorInput(state=HEARTBEAT))
+            if self.outbox is not None:  # it is: messages are read from the stream the outbox writes to
+                self.outbox.send(ActorInput(state=HEARTBEAT))
         elif state == END:
             log.warning("trial %s: actor [%s] sent END [%s]", self.trial.id, self.name, data.details)
 

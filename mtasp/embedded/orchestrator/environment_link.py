@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import TYPE_CHECKING
+from collections.abc import Awaitable, Callable
+from typing import TYPE_CHECKING, Any
 
 import grpc
 from cogment.api import common_pb2, environment_pb2, environment_pb2_grpc
@@ -57,7 +58,7 @@ class EnvironmentLink:
     async def run(self, init_done: asyncio.Future[None]) -> None:
         """Initialise, then feed everything the environment sends to the trial until EOF."""
         try:
-            await self._initialise()
+            call = await self._initialise()
         except Exception as error:  # grpc errors, EOF, protocol errors: all mean "no env"
             if not init_done.done():
                 init_done.set_exception(EnvironmentInitError(str(error)))
@@ -65,7 +66,7 @@ class EnvironmentLink:
         self.initialised = True
         init_done.set_result(None)
         try:
-            await self._read_loop()
+            await self._read_loop(call.read)
         except grpc.aio.AioRpcError as error:
             self._stream_lost(rpc_reason(error))
         except asyncio.CancelledError:
@@ -73,11 +74,11 @@ class EnvironmentLink:
         else:
             self._stream_lost("end of stream")
 
-    async def _initialise(self) -> None:
+    async def _initialise(self) -> grpc.aio.StreamStreamCall:
         trial = self.trial
         self._call = call = self._stub.RunTrial(metadata=(("trial-id", trial.id),))
-        self.outbox = Outbox(f"{trial.id}/{self.name}", call.write, call.done_writing,
-                             on_failure=self._stream_lost)
+        self.outbox = outbox = Outbox(f"{trial.id}/{self.name}", call.write, call.done_writing,
+                                      on_failure=self._stream_lost)
         message = EnvInput(state=NORMAL)
         init = message.init_input
         init.name = self.name
@@ -87,15 +88,21 @@ class EnvironmentLink:
             init.actors_in_trial.add(name=actor.name, actor_class=actor.actor_class)
         if trial.params.environment.HasField("config"):
             init.config.content = trial.params.environment.config.content
-        self.outbox.send(message)
-        await read_init_output(call.read, self.outbox, EnvInput, EnvironmentInitError,
+        outbox.send(message)
+        await read_init_output(call.read, outbox, EnvInput, EnvironmentInitError,
                                _unexpected_before_init)
+        return call
 
-    async def _read_loop(self) -> None:
-        call = self._call
+    def _sending(self) -> Outbox:
+        """The stream's outbox, which exists from the start of initialisation on."""
+        if self.outbox is None:
+            raise RuntimeError(f"environment [{self.name}]: its stream is not open")
+        return self.outbox
+
+    async def _read_loop(self, read: Callable[[], Awaitable[Any]]) -> None:
         trial = self.trial
         while True:
-            reply = await call.read()
+            reply = await read()
             if reply is grpc.aio.EOF:
                 return
             state = reply.state
@@ -114,7 +121,7 @@ class EnvironmentLink:
             elif state == LAST_ACK:
                 self.last_ack.set()
             elif state == HEARTBEAT:
-                self.outbox.send(EnvInput(state=HEARTBEAT))
+                self._sending().send(EnvInput(state=HEARTBEAT))
             elif state == END:
                 log.warning("trial %s: environment sent END [%s]", trial.id, reply.details)
                 return
@@ -126,10 +133,11 @@ class EnvironmentLink:
 
     def dispatch_actions(self, message: environment_pb2.EnvRunTrialInput, last: bool) -> None:
         """Send an action set (built by the trial in ``message``), after LAST if final."""
+        outbox = self._sending()
         if last:
-            self.outbox.send(_LAST_MESSAGE)
+            outbox.send(_LAST_MESSAGE)
             self.last_received = True
-        self.outbox.send(message)
+        outbox.send(message)
 
     def send_message(self, message: common_pb2.Message, tick_id: int) -> None:
         if self.outbox is None or self.ended:

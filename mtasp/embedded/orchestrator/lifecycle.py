@@ -9,7 +9,9 @@ from mtasp.embedded.orchestrator.server import Orchestrator, StartTrialError, st
 
 
 def metadata_values(context: grpc.aio.ServicerContext, key: str) -> list[str]:
-    return [value for name, value in (context.invocation_metadata() or ()) if name == key]
+    """The text values of metadata ``key`` (binary values exist only for ``-bin`` keys)."""
+    return [value for name, value in (context.invocation_metadata() or ())
+            if name == key and isinstance(value, str)]
 
 
 class TrialLifecycleServicer(orchestrator_pb2_grpc.TrialLifecycleSPServicer):

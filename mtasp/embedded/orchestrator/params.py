@@ -31,10 +31,6 @@ class Endpoint:
 
     address: str | None  # None for a client actor slot
 
-    @property
-    def is_client(self) -> bool:
-        return self.address is None
-
 
 def load_default_params(path: str | None) -> common_pb2.TrialParams:
     """Read the ``trial_params:`` section of a YAML file (``--params``) into TrialParams."""
@@ -97,9 +93,9 @@ class CheckedParams:
     """TrialParams with defaults applied, plus the endpoints they name."""
 
     params: common_pb2.TrialParams
-    environment: Endpoint
+    environment: str             # the environment's gRPC address (it cannot be a client)
     actors: tuple[Endpoint, ...]
-    datalog: Endpoint | None
+    datalog: str | None          # the datalog's gRPC address, if the trial has one
 
 
 def check_params(params: common_pb2.TrialParams) -> CheckedParams:
@@ -111,17 +107,17 @@ def check_params(params: common_pb2.TrialParams) -> CheckedParams:
     datalog = None
     if params.datalog.endpoint:
         try:
-            datalog = resolve_endpoint(params.datalog.endpoint)
+            datalog = resolve_endpoint(params.datalog.endpoint).address
         except ParamsError as error:
             raise ParamsError(f"Datalog endpoint error: [{error}]") from None
-        if datalog.is_client:
+        if datalog is None:
             raise ParamsError("Datalog endpoint resolved to 'client'")
     env_name = params.environment.name
     try:
-        environment = _resolve_or_discover(params.environment.endpoint)
+        environment = _resolve_or_discover(params.environment.endpoint).address
     except ParamsError as error:
         raise ParamsError(f"Environment [{env_name}] endpoint error: [{error}]") from None
-    if environment.is_client:
+    if environment is None:
         raise ParamsError(f"Environment [{env_name}] endpoint resolved to 'client'")
     return CheckedParams(params, environment, _check_actors(params, env_name), datalog)
 

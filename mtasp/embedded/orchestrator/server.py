@@ -185,7 +185,7 @@ def _hook_address(url: str) -> str:
         endpoint = resolve_endpoint(url)
     except ParamsError as error:
         raise ParamsError(f"Pre-trial hook endpoint error: [{error}]") from None
-    if endpoint.is_client:
+    if endpoint.address is None:
         raise ParamsError("Pre-trial hook endpoint resolved to 'client'")
     return endpoint.address
 

@@ -83,10 +83,10 @@ class Trial:
         self.nb_buffered = params.nb_buffered_ticks
         channels = self.orchestrator.channels
         if checked.datalog is not None:
-            self.datalog = DatalogLink(self.id, self.user_id, params, channels.get(checked.datalog.address))
-        self.env = EnvironmentLink(self, channels.get(checked.environment.address))
+            self.datalog = DatalogLink(self.id, self.user_id, params, channels.get(checked.datalog))
+        self.env = env = EnvironmentLink(self, channels.get(checked.environment))
         for index, (actor_params, endpoint) in enumerate(zip(params.actors, checked.actors, strict=True)):
-            if endpoint.is_client:
+            if endpoint.address is None:  # a client actor's slot
                 link: ActorLink = ClientActorLink(self, index, actor_params)
             else:
                 link = ServiceActorLink(self, index, actor_params, channels.get(endpoint.address))
@@ -94,9 +94,15 @@ class Trial:
             self.index_by_name[link.name] = index
         self._new_sample()
         self._set_state(PENDING)
-        self._spawn(self._initialise(), "init")
+        self._spawn(self._initialise(env), "init")
 
-    async def _initialise(self) -> None:
+    def _environment(self) -> EnvironmentLink:
+        """The environment's link, which a trial has from :meth:`start` on."""
+        if self.env is None:
+            raise RuntimeError(f"trial {self.id} has not started: it has no environment yet")
+        return self.env
+
+    async def _initialise(self, env: EnvironmentLink) -> None:
         for actor in self.actors:
             if isinstance(actor, ServiceActorLink):
                 self._spawn(actor.run(), f"actor {actor.name}")
@@ -112,7 +118,7 @@ class Trial:
         if self.state == ENDED:
             return
         env_ready = asyncio.get_running_loop().create_future()
-        self._spawn(self.env.run(env_ready), "environment")
+        self._spawn(env.run(env_ready), "environment")
         try:
             await env_ready
         except EnvironmentInitError as error:
@@ -178,13 +184,13 @@ class Trial:
         if last:
             log.info("trial %s: the environment ended the trial at tick %d", self.id, self.tick_id)
             self._special_event("Evironment ended trial")  # sic: the official text
-            self._dispatch_observations(True)
+            self._dispatch_observations(observations, True)
             self._finish()
             return
         self._open_round()
         if self.state == ENDED:
             return
-        self._dispatch_observations(False)
+        self._dispatch_observations(observations, False)
         self._balance_samples()
         if not self._pending:
             self._process_actions()
@@ -199,8 +205,7 @@ class Trial:
                 self._timers.append(loop.call_later(timeout, self._response_timed_out, actor.index,
                                                     self.tick_id))
 
-    def _dispatch_observations(self, last: bool) -> None:
-        observations = self.samples[-1].observations
+    def _dispatch_observations(self, observations: environment_pb2.ObservationSet, last: bool) -> None:
         contents = observations.observations
         actors_map = observations.actors_map
         timestamp = observations.timestamp
@@ -261,7 +266,7 @@ class Trial:
         except RequiredActorsUnavailable as error:
             self.terminate(f"Action processing requirement failure [{error}]")
             return
-        self.env.dispatch_actions(message, last)
+        self._environment().dispatch_actions(message, last)
         now = time.perf_counter()
         if self._tick_started:
             self.orchestrator.metrics.tick_duration.observe(now - self._tick_started)
@@ -339,8 +344,9 @@ class Trial:
                       message.tick_id, sender, self.tick_id)
             return
         message.sender_name = sender
-        if message.receiver_name == self.env.name:
-            self.env.send_message(message, self.tick_id)
+        env = self._environment()
+        if message.receiver_name == env.name:
+            env.send_message(message, self.tick_id)
         else:
             receivers = resolve_receivers(message.receiver_name, self.actors, self.index_by_name)
             if not receivers:
@@ -365,7 +371,7 @@ class Trial:
         self._spawn(self._finalise(), "finish")
 
     async def _finalise(self) -> None:
-        env_ok = await _wait(self.env.last_ack, ENV_LAST_ACK_TIMEOUT_S)
+        env_ok = await _wait(self._environment().last_ack, ENV_LAST_ACK_TIMEOUT_S)
         if env_ok:
             engaged = [actor for actor in self.actors if not actor.disengaged]
             acks = await asyncio.gather(*(_wait(a.last_ack, ACTOR_LAST_ACK_TIMEOUT_S) for a in engaged))
