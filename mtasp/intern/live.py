@@ -244,7 +244,7 @@ class LiveIntern:
             log.info("resumed from %s (intern version %d)", run.out_dir / CHECKPOINT_DIR,
                      self.learner.policy.version)
             for table in ("metrics", "eval"):
-                self.metrics.rows[table] = read_table(run.out_dir, table)
+                self.metrics.rows[table] = [dict(row) for row in read_table(run.out_dir, table)]
         self._joins: set[asyncio.Task] = set()
         self._joined: set[str] = set()
         self._eval_rows_seen = 0
@@ -397,7 +397,7 @@ class LiveIntern:
         atomic_write(self.run.out_dir / STATS_FILE, text.encode(), durable=False)
 
 
-def _student_evals(run_dir: Path) -> list[dict[str, float | int | str]]:
+def _student_evals(run_dir: Path) -> list[dict[str, str]]:
     return [row for row in read_table(run_dir, "eval") if row.get("success_rate", "") != ""]
 
 

@@ -73,10 +73,10 @@ class MetricsLog:
             self._writer = None
 
 
-def read_table(run_dir: str | Path, table: str) -> list[dict[str, float | int | str]]:
-    """The rows of ``TABLE.csv`` in a run folder, as text ([] if it does not exist yet)."""
+def read_table(run_dir: str | Path, table: str) -> list[dict[str, str]]:
+    """The rows of ``TABLE.csv`` in a run folder ([] if it does not exist yet)."""
     path = Path(run_dir) / f"{table}.csv"
     if not path.exists():
         return []
     with path.open(newline="") as handle:
-        return [dict(row) for row in csv.DictReader(handle)]
+        return list(csv.DictReader(handle))
