@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mtasp.config import MTASPConfig, load_config  # noqa: E402
+from mtasp.config import MTASPConfig, load_config
 
 CONFIGS = {  # label -> overrides; every one sets 4 goals per episode
     "1 teacher": ["curriculum.mode=teachers", "curriculum.n_teachers=1", "curriculum.goals_per_teacher=4"],

@@ -101,7 +101,8 @@ async def registry_round_trip(registry: Any, stub: registry_grpc.ModelRegistrySP
     send_s, info = await timed(lambda: send(name, data))
     retrieve_s, retrieved = await timed(lambda: registry.retrieve_model(name, info.iteration))
     raw_s, raw = await timed(lambda: raw_retrieve(stub, name, info.iteration))
-    assert retrieved == data and raw == data
+    assert retrieved == data
+    assert raw == data
     return {"send_s": send_s, "retrieve_s": retrieve_s, "retrieve_raw_s": raw_s,
             "total_s": send_s + retrieve_s}
 

@@ -27,10 +27,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mtasp.config import MTASPConfig, load_config  # noqa: E402
-from mtasp.learning.learner import MTASPLearner  # noqa: E402
-from mtasp.learning.maps import pack_map  # noqa: E402
-from mtasp.tasks import TaskSpec, task_spec  # noqa: E402
+from mtasp.config import MTASPConfig, load_config
+from mtasp.learning.learner import MTASPLearner
+from mtasp.learning.maps import pack_map
+from mtasp.tasks import TaskSpec, task_spec
 
 NAIVE_CNN = ["network.map_encoder=cnn", "network.map_channels=[32,64,64]"]
 CASES = [  # (label, task, role, batch, overrides)

@@ -72,7 +72,7 @@ class EnvironmentService:
             session.start([("*", codec.encode_observation(tick, task.spec))])
             started = True
             await self._run(session, machine, tick, indices, names)
-        except Exception as error:  # noqa: BLE001 - any failure ends this trial, not the service
+        except Exception as error:  # any failure ends this trial, not the service (logged below)
             healthy = False
             reason = str(error) if isinstance(error, TrialFailure) else f"{type(error).__name__}: {error}"
             log.error("trial %s failed: %s", session.get_trial_id(), reason,

@@ -324,7 +324,8 @@ def test_image_installs_what_make_setup_installs() -> None:
     assert re.search(r"^torch==\S+$", (REPO / "requirements.txt").read_text(), re.M)
     cogment_pin = re.search(r"cogment==[\d.]+", (REPO / "Makefile").read_text()).group(0)
     assert f"--no-deps --ignore-requires-python {cogment_pin}" in dockerfile
-    assert "MTASP_BIND_HOST=0.0.0.0" in dockerfile and "python -m mtasp.spec.build" in dockerfile
+    assert "MTASP_BIND_HOST=0.0.0.0" in dockerfile
+    assert "python -m mtasp.spec.build" in dockerfile
     ignored = [line.strip() for line in (REPO / ".dockerignore").read_text().splitlines()
                if line.strip() and not line.startswith("#")]
     needed = ["requirements.txt", "pyproject.toml", "cogment.yaml", "protos/mtasp.proto",
@@ -440,11 +441,13 @@ def test_compose_services_run_a_training_run_locally(tmp_path: Path) -> None:
     assert written["curriculum"]["episodes"] == curriculum["episodes"]
     assert written["task"] == "fetch-reach"  # from the preset the compose file names
     launched = json.loads((run_dir / "launcher_stats.json").read_text())
-    assert launched["error"] == "" and launched["episodes"] == curriculum["episodes"]
+    assert launched["error"] == ""
+    assert launched["episodes"] == curriculum["episodes"]
     assert launched["trials_started"] == launched["trials_ended"] == sum(launched["by_mode"].values())
     assert launched["by_mode"]["train"] == train_trials
     trained = json.loads((run_dir / "trainer_stats.json").read_text())
-    assert trained["trials"] == launched["trials_ended"] and trained["errors"] == []
+    assert trained["trials"] == launched["trials_ended"]
+    assert trained["errors"] == []
     assert trained["trials_train"] == train_trials
     # Weights went trainer -> model registry -> actors: the actors acted with updated policies.
     assert trained["action_versions"].get("student", 0) >= 1, trained
@@ -474,7 +477,8 @@ def test_prepare_run_writes_the_run_files_and_refuses_a_used_folder(tmp_path: Pa
             "--run-dir", str(run_dir), "--run-id", "r1"]
     assert prepare_run.main(argv) == 0
     written = yaml.safe_load((run_dir / "config.yaml").read_text())
-    assert written["curriculum"]["episodes"] == 7 and written["curriculum"]["n_teachers"] == 2  # file, preset
+    assert written["curriculum"]["episodes"] == 7
+    assert written["curriculum"]["n_teachers"] == 2
     assert json.loads((run_dir / "run.json").read_text())["run_id"] == "r1"
     (run_dir / "metrics.csv").write_text("episode\n0\n")
     before = {p.name: p.read_bytes() for p in run_dir.iterdir()}

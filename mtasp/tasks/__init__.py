@@ -4,7 +4,7 @@
 its :class:`TaskSpec` without building a simulator (networks are built from specs).
 """
 
-from mtasp.tasks import gym_env as _gym_env  # noqa: E402, F401, I001 - registers the MTASP/* Gymnasium ids
+from mtasp.tasks import gym_env as _gym_env  # noqa: F401 - registers the MTASP/* Gymnasium ids
 from mtasp.tasks.base import (
     ArraySpec,
     CoverageGrid,
@@ -19,6 +19,6 @@ from mtasp.tasks.base import (
 from mtasp.tasks.catalog import TASK_NAMES, make_task, task_spec
 
 __all__ = [
-    "ArraySpec", "CoverageGrid", "GoalTask", "GoalValidity", "InvalidActionError", "MapGrid",
-    "StartState", "TaskObservation", "TaskSpec", "TASK_NAMES", "make_task", "task_spec",
+    "TASK_NAMES", "ArraySpec", "CoverageGrid", "GoalTask", "GoalValidity", "InvalidActionError", "MapGrid",
+    "StartState", "TaskObservation", "TaskSpec", "make_task", "task_spec",
 ]

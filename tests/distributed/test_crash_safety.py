@@ -113,8 +113,10 @@ def test_kill_9_of_the_trainer_and_of_mtasp_train_then_resume_loses_and_duplicat
         # One archived version per episode's weights, numbered in episode order: none lost, none twice.
         assert archived_episodes(run_dir, f"{run_id}.{agent}") == list(range(EPISODES + 1)), agent
     trained = json.loads((run_dir / "trainer_stats.json").read_text())
-    assert trained["learner_versions"]["student"] == EPISODES and trained["errors"] == []
-    assert trained["checkpoint"]["episode"] == EPISODES and trained["checkpoint"]["exact_replay"]
+    assert trained["learner_versions"]["student"] == EPISODES
+    assert trained["errors"] == []
+    assert trained["checkpoint"]["episode"] == EPISODES
+    assert trained["checkpoint"]["exact_replay"]
 
 
 @pytest.mark.slow
@@ -134,7 +136,8 @@ def test_kill_9_of_the_actor_service_is_restarted_and_its_lost_trials_retried(tm
     assert trained["trials_lost"] == launched["trials_lost"]
     documented = ("Required actors", "Failed to initialize all actors")
     assert all(any(reason in lost["reason"] for reason in documented) for lost in launched["lost"]), launched
-    assert "lost:" in stderr and "retrying as" in stderr
+    assert "lost:" in stderr
+    assert "retrying as" in stderr
     # The run is whole: every episode once, every goal once.
     assert [int(r["episode"]) for r in rows(run_dir / "metrics.csv")] == list(range(1, EPISODES + 1))
     assert all(int(r["trials"]) == TEACHERS * GOALS for r in rows(run_dir / "metrics.csv"))

@@ -67,7 +67,8 @@ def test_the_run_folder_has_config_metrics_plot_weights_and_goals(finished_run: 
     assert [int(r["episode"]) for r in metrics] == list(range(1, EPISODES + 1))
     assert all(int(r["trials"]) == TEACHERS * GOALS for r in metrics)
     coverage = [float(r["coverage"]) for r in metrics]
-    assert coverage == sorted(coverage) and coverage[-1] > 0  # cumulative
+    assert coverage == sorted(coverage)
+    assert coverage[-1] > 0
     evals = rows(finished_run / "eval.csv")
     assert [int(r["episode"]) for r in evals] == [0, 2, 3]
     assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in evals)
@@ -89,14 +90,17 @@ def test_the_trainer_received_every_trial_and_sample_the_launcher_started(finish
     assert trained["trials"] == EPISODES * TEACHERS * GOALS + evaluation_rounds * EVAL_EPISODES
     assert launched["by_mode"] == {"train": trained["trials_train"], "eval": trained["trials_eval"]}
     assert launched["samples"] == trained["samples"] > trained["env_steps"]
-    assert trained["errors"] == [] and trained.get("trials_failed", 0) == 0
+    assert trained["errors"] == []
+    assert trained.get("trials_failed", 0) == 0
 
 
 @pytest.mark.slow
 def test_actors_follow_the_published_weights_and_versions_advance(finished_run: Path):
     trained = json.loads((finished_run / "trainer_stats.json").read_text())
     learner = trained["learner_versions"]
-    assert learner["student"] >= 2 and learner["teacher/0"] >= 2 and learner["teacher/1"] >= 2
+    assert learner["student"] >= 2
+    assert learner["teacher/0"] >= 2
+    assert learner["teacher/1"] >= 2
     # Each agent's actions came from newer and newer weights: the final evaluation used the
     # student's last version, the teachers' last episode the version before their last update.
     assert trained["action_versions"]["student"] == learner["student"]
@@ -117,7 +121,8 @@ def test_mtasp_eval_scores_the_saved_weights_like_the_runs_final_evaluation(fini
     final = rows(finished_run / "eval.csv")[-1]
     # Same weights, same start states and goals, no noise: the in-process score equals the distributed one.
     assert score["success_rate"] == pytest.approx(float(final["success_rate"]))
-    assert score["episodes"] == EVAL_EPISODES and "success rate" in result.stdout
+    assert score["episodes"] == EVAL_EPISODES
+    assert "success rate" in result.stdout
 
 
 @pytest.mark.slow

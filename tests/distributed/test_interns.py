@@ -53,7 +53,8 @@ def test_an_intern_that_leaves_before_its_phase_is_not_attempted(fetch_reach):
     outcome = machine.outcome
     if outcome.goal_valid:
         assert outcome.attempted == {"student": True, "intern": False}
-        assert "intern" not in outcome.rewards and outcome.steps["intern"] == 0
+        assert "intern" not in outcome.rewards
+        assert outcome.steps["intern"] == 0
 
 
 def test_an_intern_that_leaves_mid_phase_ends_it_truncated_and_the_turn_ends(fetch_reach):
@@ -68,9 +69,13 @@ def test_an_intern_that_leaves_mid_phase_ends_it_truncated_and_the_turn_ends(fet
         pytest.skip("no valid teacher goal in 10 seeds")
     tick = machine.step(zero)
     left = machine.leave("intern")
-    assert left is not None and left.done
-    assert left.ended.role == "intern" and left.ended.truncated and not left.ended.terminated
-    assert machine.outcome.steps["intern"] == 1 and machine.outcome.success["intern"] is False
+    assert left is not None
+    assert left.done
+    assert left.ended.role == "intern"
+    assert left.ended.truncated
+    assert not left.ended.terminated
+    assert machine.outcome.steps["intern"] == 1
+    assert machine.outcome.success["intern"] is False
     with pytest.raises(ValueError, match="optional learner"):
         machine.leave("student")
 
@@ -81,8 +86,10 @@ def test_an_intern_that_leaves_mid_phase_ends_it_truncated_and_the_turn_ends(fet
 def test_the_lease_is_fresh_until_its_ttl_and_only_for_its_run(tmp_path: Path):
     assert not lease.intern_attached(tmp_path, "run-a")
     held = lease.write_lease(tmp_path, "run-a", ttl_s=30.0)
-    assert lease.intern_attached(tmp_path, "run-a") and not lease.intern_attached(tmp_path, "run-b")
-    assert not held.fresh(now=held.refreshed + 30.0) and held.fresh(now=held.refreshed + 29.0)
+    assert lease.intern_attached(tmp_path, "run-a")
+    assert not lease.intern_attached(tmp_path, "run-b")
+    assert not held.fresh(now=held.refreshed + 30.0)
+    assert held.fresh(now=held.refreshed + 29.0)
     lease.release_lease(tmp_path)
     assert not lease.lease_path(tmp_path).exists()
 
@@ -123,8 +130,10 @@ def test_from_goals_without_a_dataset_names_the_missing_file(tmp_path: Path):
     source = _write_dataset(tmp_path / "src", 1, 1, [])
     (source / "goals.jsonl").unlink()
     result = mtasp("train", "--from-goals", str(source), "--run-dir", str(tmp_path / "new"), timeout=60)
-    assert result.returncode == 2 and "Traceback" not in result.stderr
-    assert "goals.jsonl does not exist" in result.stderr and str(source.resolve()) in result.stderr
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert "goals.jsonl does not exist" in result.stderr
+    assert str(source.resolve()) in result.stderr
     assert not (tmp_path / "new").exists()
 
 
@@ -132,14 +141,16 @@ def test_from_goals_with_another_tasks_dataset_names_the_file(tmp_path: Path):
     source = _write_dataset(tmp_path / "src", 1, 1, [])
     result = mtasp("train", "--from-goals", str(source), "--preset", "driving-block",
                    "--run-dir", str(tmp_path / "new"), timeout=60)
-    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
     line = result.stderr.strip().splitlines()[-1]
     assert "goals.jsonl" in line and "fetch-reach" in line and "driving-block" in line, line
 
 
 def test_an_intern_for_a_run_that_does_not_exist_gets_a_clear_error(tmp_path: Path):
     result = mtasp("intern", "--run", str(tmp_path / "no-such-run"), timeout=60)
-    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
     missing = tmp_path / "no-such-run"
     assert result.stderr.strip() == (f"mtasp intern: error: no run at {missing} (no config.yaml): give the "
                                      "folder of a run started with mtasp train")
@@ -160,14 +171,17 @@ def test_an_offline_intern_trained_from_recorded_goals_beats_an_untrained_one(tm
                    timeout=240)
     assert result.returncode == 0, result.stderr
     config = yaml.safe_load((new / "config.yaml").read_text())
-    assert config["curriculum"]["mode"] == "none" and config["curriculum"]["episodes"] == 20
+    assert config["curriculum"]["mode"] == "none"
+    assert config["curriculum"]["episodes"] == 20
     assert config["replay"]["goals"] == str((source / "goals.jsonl").resolve())
     trained = json.loads((new / "trainer_stats.json").read_text())
-    assert trained["trials_replay"] == 20 * 6 and trained["errors"] == []
+    assert trained["trials_replay"] == 20 * 6
+    assert trained["errors"] == []
     assert sorted(p.name for p in (new / "checkpoint" / "weights").glob("*")) == ["student.safetensors"]
     evals = rows(new / "eval.csv")
     untrained, final = float(evals[0]["success_rate"]), float(evals[-1]["success_rate"])
-    assert int(evals[0]["episode"]) == 0 and int(evals[-1]["episode"]) == 20
+    assert int(evals[0]["episode"]) == 0
+    assert int(evals[-1]["episode"]) == 20
     assert final > untrained, evals
 
 
@@ -238,7 +252,8 @@ def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_r
     # The same trials and metrics as a run without an intern (tests/distributed/test_end_to_end.py).
     expected = EPISODES * TRIALS_PER_EPISODE + EVAL_ROUNDS * EVAL_EPISODES
     assert launched["trials_started"] == launched["trials_ended"] == trained["trials"] == expected
-    assert trained["errors"] == [] and trained.get("trials_failed", 0) == 0
+    assert trained["errors"] == []
+    assert trained.get("trials_failed", 0) == 0
     assert [int(r["episode"]) for r in rows(run_dir / "metrics.csv")] == list(range(1, EPISODES + 1))
     assert launched["intern_slots"] >= 2 * TRIALS_PER_EPISODE
     # Goals within the next episode: the launcher offers the slot in the episode running when the
@@ -248,7 +263,8 @@ def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_r
     assert "intern" not in trained["learner_versions"]  # the trainer never learned from the intern
     assert "resumed from" in log.read_text()  # the second intern went on from the first one's weights
     intern_evals = rows(run_dir / "intern" / "eval.csv")
-    assert intern_evals and int(intern_evals[-1]["episode"]) == EPISODES
+    assert intern_evals
+    assert int(intern_evals[-1]["episode"]) == EPISODES
     assert all(0.0 <= float(r["intern_success_rate"]) <= 1.0 for r in intern_evals)
     run_evals = {r["episode"]: r["success_rate"] for r in rows(run_dir / "eval.csv")}
     assert all(run_evals[r["episode"]] == r["success_rate"] for r in intern_evals)

@@ -34,7 +34,7 @@ def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) 
         assert fragment in lines[0], lines[0]
 
 
-@pytest.mark.parametrize("args, fragments", [
+@pytest.mark.parametrize(("args", "fragments"), [
     (["--preset", "fetch-reach-slow"], ["unknown preset 'fetch-reach-slow'", "fetch-reach-quick"]),
     (["--preset", "fetch-reach-quick", "--set", "task=fetch-teleport"],
      ["task: unknown task 'fetch-teleport'"]),

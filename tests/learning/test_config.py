@@ -54,9 +54,11 @@ def test_overrides_parse_yaml_scalars_and_nest() -> None:
     config = load_config(MTASPConfig, None, [
         "td3.batch_size=128", "td3.discount=0.9", "network.hidden_sizes=[64, 32]",
         "curriculum.beta=null", "curriculum.train_intern=true", "curriculum.bc_mode=teacher_policy"])
-    assert config.td3.batch_size == 128 and config.td3.discount == 0.9
+    assert config.td3.batch_size == 128
+    assert config.td3.discount == 0.9
     assert config.network.hidden_sizes == (64, 32)
-    assert config.curriculum.beta is None and config.curriculum.train_intern is True
+    assert config.curriculum.beta is None
+    assert config.curriculum.train_intern is True
     assert config.curriculum.bc_mode == "teacher_policy"
     assert isinstance(load_config(MTASPConfig, None, ["td3.tau=1"]).td3.tau, float)  # int -> float
 

@@ -41,15 +41,18 @@ def test_a_valid_goal_stores_teacher_student_and_demonstration_transitions() -> 
     learner = _learner(config, task)
     rollout = collect_rollout(task, Scripted((0.5, 0.0)), Scripted(seek=True), config.curriculum,
                               seed=3, rng=np.random.default_rng(0), explore_sigma=0.0)
-    assert rollout.goal_valid and rollout.student_success
+    assert rollout.goal_valid
+    assert rollout.student_success
     learner.observe(rollout)
     teacher = learner.agents["teacher/0"].buffer.contents()
     assert len(teacher["reward"]) == config.curriculum.teacher_steps
     assert teacher["reward"][-1] == -config.curriculum.alpha  # the student reached it
     student = learner.agents["student"].buffer.contents()
-    assert len(student["reward"]) == rollout.student.steps and student["reward"][-1] == 1.0
+    assert len(student["reward"]) == rollout.student.steps
+    assert student["reward"][-1] == 1.0
     demos = learner.demos.contents()
-    assert 0 < len(demos["reward"]) <= rollout.teacher.steps and demos["terminated"][-1]
+    assert 0 < len(demos["reward"]) <= rollout.teacher.steps
+    assert demos["terminated"][-1]
     np.testing.assert_allclose(demos["goal"], np.repeat(rollout.goal[None], len(demos["goal"]), 0))
 
 
@@ -61,12 +64,14 @@ def test_hindsight_adds_relabelled_copies_of_the_attempt(hindsight: str, extra: 
     # the student stands still: a failed attempt of student_steps steps
     rollout = collect_rollout(task, Scripted((0.5, 0.0)), Scripted((0.0, 0.0)), config.curriculum,
                               seed=3, rng=np.random.default_rng(0), explore_sigma=0.0)
-    assert rollout.goal_valid and not rollout.student_success
+    assert rollout.goal_valid
+    assert not rollout.student_success
     learner.observe(rollout)
     steps = rollout.student.steps
     stored = learner.agents["student"].buffer.contents()
     if hindsight == "final":  # relabelled with where it stood: reached at once, cut after one step
-        assert len(stored["reward"]) == steps + 1 and stored["reward"][-1] == 1.0
+        assert len(stored["reward"]) == steps + 1
+        assert stored["reward"][-1] == 1.0
     else:
         assert len(stored["reward"]) == steps + steps * extra
         assert stored["reward"][steps:].all()  # standing still, every later goal is reached
@@ -77,10 +82,12 @@ def test_an_invalid_goal_costs_the_teacher_gamma_and_the_student_does_not_attemp
     learner = _learner(config, task)
     rollout = collect_rollout(task, Scripted((1.0, 1.0)), Scripted(seek=True), config.curriculum,
                               seed=3, rng=np.random.default_rng(0), explore_sigma=0.0)
-    assert not rollout.goal_valid and rollout.student is None
+    assert not rollout.goal_valid
+    assert rollout.student is None
     learner.observe(rollout)
     assert learner.agents["teacher/0"].buffer.contents()["reward"][-1] == -config.curriculum.gamma
-    assert len(learner.agents["student"].buffer) == 0 and len(learner.demos) == 0
+    assert len(learner.agents["student"].buffer) == 0
+    assert len(learner.demos) == 0
 
 
 def test_success_rate_is_successes_over_evaluation_episodes() -> None:
@@ -112,7 +119,8 @@ def test_baselines_keep_the_goals_per_episode() -> None:
     result = run_algorithm1(none, task=ToyTask())
     assert [name for name in result.learner.agents] == ["student"]
     assert result.learner.counters["teacher_env_steps"] == 0
-    assert result.learner.counters["rollouts"] == 2 * 8 and len(result.learner.demos) == 0
+    assert result.learner.counters["rollouts"] == 2 * 8
+    assert len(result.learner.demos) == 0
 
 
 def test_published_bytes_drive_an_actor_policy_like_the_learner(tmp_path) -> None:
@@ -134,7 +142,8 @@ def test_published_bytes_drive_an_actor_policy_like_the_learner(tmp_path) -> Non
     # the run folder: config next to results, weights as safetensors
     names = sorted(p.name for p in (tmp_path / "checkpoint" / "weights").iterdir())
     assert names == ["intern.safetensors", "student.safetensors", "teacher-0.safetensors"]
-    assert (tmp_path / "config.yaml").exists() and (tmp_path / "metrics.csv").exists()
+    assert (tmp_path / "config.yaml").exists()
+    assert (tmp_path / "metrics.csv").exists()
     assert len((tmp_path / "metrics.csv").read_text().splitlines()) == 1 + len(result.rows)
 
 
@@ -150,7 +159,8 @@ def test_save_and_load_restore_every_agent(tmp_path) -> None:
         saved, loaded = trained.policy_bytes(name), fresh.policy_bytes(name)
         assert weights.metadata_of(saved) == weights.metadata_of(loaded)
         a, b = safetensors.torch.load(saved), safetensors.torch.load(loaded)
-        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+        assert a.keys() == b.keys()
+        assert all(torch.equal(a[k], b[k]) for k in a)
     other = tiny_config("toy-map", "network.hidden_sizes=[8]")
     with pytest.raises(ValueError, match="does not fit"):
         _learner(other, task).load(tmp_path)

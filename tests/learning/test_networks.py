@@ -80,8 +80,10 @@ def test_policy_actions_are_clipped_to_the_task_bounds() -> None:
     rng = np.random.default_rng(0)
     actions = np.stack([policy.act(obs, explore_sigma=5.0, rng=rng) for _ in range(200)])
     assert actions.shape == (200, 2)
-    assert actions[:, 0].min() >= 0.0 and actions[:, 0].max() <= 1.0
-    assert actions[:, 1].min() >= -0.6 and actions[:, 1].max() <= 0.6
+    assert actions[:, 0].min() >= 0.0
+    assert actions[:, 0].max() <= 1.0
+    assert actions[:, 1].min() >= -0.6
+    assert actions[:, 1].max() <= 0.6
     assert {0.0, 1.0} <= set(np.round(actions[:, 0], 6))  # noise this large does hit both bounds
     deterministic = [policy.act(obs, 0.0, rng) for _ in range(2)]
     np.testing.assert_array_equal(*deterministic)

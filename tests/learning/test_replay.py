@@ -22,7 +22,8 @@ def test_bit_packing_round_trips_and_is_eight_times_smaller() -> None:
     rng = np.random.default_rng(0)
     maps = (rng.random((5, 2, 75, 75)) < 0.1).astype(np.uint8)
     packed = pack_map(maps)
-    assert packed.dtype == np.uint8 and packed.shape == (5, packed_size(DRIVING))
+    assert packed.dtype == np.uint8
+    assert packed.shape == (5, packed_size(DRIVING))
     assert packed_size(DRIVING) <= 2 * 75 * 75 // 8 + 2
     np.testing.assert_array_equal(unpack_map(packed, (75, 75)), maps)
 
@@ -58,7 +59,8 @@ def test_capacity_wrap_keeps_the_newest_transitions_in_order() -> None:
     buffer.add(_transitions(0, 3))
     assert len(buffer) == 3
     buffer.add(_transitions(3, 4))  # wraps
-    assert len(buffer) == 5 and buffer.added == 7
+    assert len(buffer) == 5
+    assert buffer.added == 7
     assert buffer.contents()["reward"].tolist() == [2, 3, 4, 5, 6]
     buffer.add(_transitions(7, 12))  # a batch larger than the buffer
     assert buffer.contents()["reward"].tolist() == [14, 15, 16, 17, 18]
@@ -96,14 +98,17 @@ def test_state_and_restore_round_trip_before_and_after_a_capacity_wrap() -> None
     buffer = fresh()
     buffer.add(_transitions(0, 3))
     arrays, position = buffer.state(10)  # fits: the ring layout itself
-    assert arrays["reward"].tolist() == [0, 1, 2] and position == 3
+    assert arrays["reward"].tolist() == [0, 1, 2]
+    assert position == 3
     buffer.add(_transitions(3, 4))  # wraps: slots hold 5 6 2 3 4, the next write goes to slot 2
     arrays, position = buffer.state(5)
-    assert arrays["reward"].tolist() == [5, 6, 2, 3, 4] and position == 2
+    assert arrays["reward"].tolist() == [5, 6, 2, 3, 4]
+    assert position == 2
     copy = fresh(seed=99)
     copy.rng.bit_generator.state = buffer.rng.bit_generator.state
     copy.restore(arrays, position, buffer.added, capacity=buffer.capacity)
-    assert len(copy) == 5 and copy.added == 7
+    assert len(copy) == 5
+    assert copy.added == 7
     np.testing.assert_array_equal(copy.contents()["reward"], buffer.contents()["reward"])
     np.testing.assert_array_equal(copy.sample(50)["reward"], buffer.sample(50)["reward"])  # bit-exact
     buffer.add(_transitions(7, 1))
@@ -111,14 +116,17 @@ def test_state_and_restore_round_trip_before_and_after_a_capacity_wrap() -> None
     assert copy.contents()["reward"].tolist() == buffer.contents()["reward"].tolist() == [3, 4, 5, 6, 7]
 
     arrays, position = buffer.state(2)  # bounded: the newest two, oldest first
-    assert arrays["reward"].tolist() == [6, 7] and position == 2
+    assert arrays["reward"].tolist() == [6, 7]
+    assert position == 2
     small = fresh()
     small.restore(arrays, position, buffer.added)
-    assert small.contents()["reward"].tolist() == [6, 7] and small.added == 8
+    assert small.contents()["reward"].tolist() == [6, 7]
+    assert small.added == 8
     small.add(_transitions(8, 1))
     assert small.contents()["reward"].tolist() == [6, 7, 8]
     arrays, position = buffer.state(0)
-    assert len(arrays["reward"]) == 0 and position == 0
+    assert len(arrays["reward"]) == 0
+    assert position == 0
 
 
 def test_restore_rejects_other_fields_or_capacity() -> None:
@@ -131,6 +139,7 @@ def test_restore_rejects_other_fields_or_capacity() -> None:
     target = ReplayBuffer(fields, 5, np.random.default_rng(0))
     with pytest.raises(ValueError, match="do not fit"):
         target.restore({k: v for k, v in arrays.items() if k != "goal"}, position, 3)
-    assert len(target) == 0 and target.added == 0  # unchanged
+    assert len(target) == 0
+    assert target.added == 0
     with pytest.raises(ValueError, match="capacity 2"):
         ReplayBuffer(fields, 2, np.random.default_rng(0)).restore(arrays, position, 3)

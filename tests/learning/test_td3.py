@@ -84,7 +84,8 @@ def test_critic_learns_the_td_target_of_terminal_transitions() -> None:
     for _ in range(300):
         td3._critic_step(batch)
     q1, q2 = td3.critic(batch.vector, None, batch.action)
-    assert torch.allclose(q1, batch.reward, atol=0.05) and torch.allclose(q2, batch.reward, atol=0.05)
+    assert torch.allclose(q1, batch.reward, atol=0.05)
+    assert torch.allclose(q2, batch.reward, atol=0.05)
 
 
 def test_bc_loss_is_zero_when_the_student_copies_the_teacher() -> None:

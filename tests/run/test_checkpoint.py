@@ -54,7 +54,8 @@ def test_a_checkpoint_restores_weights_optimisers_replay_and_rngs_exactly(tmp_pa
     original = _filled_learner(config)
     state = TrainerState(episode=2, wall_s=1.5, stats={"trials": 7}, last_eval={"success_rate": 0.5})
     saved = save_checkpoint(tmp_path, original, state, replay_last=1000)
-    assert saved.exact_replay and saved.bytes > 0
+    assert saved.exact_replay
+    assert saved.bytes > 0
     restored = MTASPLearner(task_spec(config.task), config.algorithm())
     assert not same_safetensors(restored.policy_bytes("student"), original.policy_bytes("student"))
     assert load_checkpoint(tmp_path, restored) == state
@@ -76,7 +77,8 @@ def test_a_bounded_replay_checkpoint_keeps_the_newest_transitions(tmp_path: Path
     load_checkpoint(tmp_path, restored)
     for name, agent in original.agents.items():
         kept = restored.agents[name].buffer
-        assert len(kept) == 10 and kept.added == agent.buffer.added
+        assert len(kept) == 10
+        assert kept.added == agent.buffer.added
         newest = agent.buffer.contents()
         for field, values in kept.contents().items():
             np.testing.assert_array_equal(values, newest[field][-10:])
@@ -123,7 +125,7 @@ def _goal_line(task: str, episode: int) -> str:
                        "start_state": ""}) + "\n"
 
 
-@pytest.mark.parametrize("damage, named", [
+@pytest.mark.parametrize(("damage", "named"), [
     ("flip a byte of a weights file", "checkpoint/weights/student.safetensors"),
     ("truncate the manifest", "checkpoint/manifest.json"),
     ("truncate a replay file", "checkpoint/replay/student.safetensors"),

@@ -25,7 +25,8 @@ def test_records_round_trip_exactly(tmp_path: Path):
     read = read_goal_dataset(tmp_path)
     assert len(read) == 2
     for got, want in zip(read, [record(0), record(1)], strict=True):
-        assert got.goal.dtype == np.float32 and got.goal.tobytes() == want.goal.tobytes()
+        assert got.goal.dtype == np.float32
+        assert got.goal.tobytes() == want.goal.tobytes()
         assert (got.start_state, got.episode, got.teacher, got.valid, got.reason, got.student_success) == (
             want.start_state, want.episode, want.teacher, want.valid, want.reason, want.student_success)
 

@@ -50,6 +50,8 @@ def test_coverage_counts_distinct_cells():
 def test_map_grid_rows_run_from_top_to_bottom():
     grid = MapGrid(low=(-1.0, -1.0), high=(1.0, 1.0), size=(4, 4), goal_radius=0.3)
     disk = grid.disk(np.array([-0.75, 0.75]))      # the top-left cell centre
-    assert disk[0, 0] == 1 and disk.sum() == 1
+    assert disk[0, 0] == 1
+    assert disk.sum() == 1
     batch = grid.disk(np.array([[-0.75, 0.75], [0.75, -0.75]]))
-    assert batch.shape == (2, 4, 4) and batch[1, 3, 3] == 1
+    assert batch.shape == (2, 4, 4)
+    assert batch[1, 3, 3] == 1

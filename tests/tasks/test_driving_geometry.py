@@ -32,7 +32,8 @@ def test_pack_map_round_trip_and_size() -> None:
     rng = np.random.default_rng(0)
     maps = rng.integers(0, 2, size=(4, 2, 3, 75, 75), dtype=np.uint8)
     packed = pack_map(maps)
-    assert packed.shape == (4, 2, packed_size(3, (75, 75))) and packed.dtype == np.uint8
+    assert packed.shape == (4, 2, packed_size(3, (75, 75)))
+    assert packed.dtype == np.uint8
     assert packed_size(3, (75, 75)) == 3 * 704  # about 2.1 KB on the wire
     np.testing.assert_array_equal(unpack_map(packed, 3, (75, 75)), maps)
     # Channels are packed separately, so the first two channels' bytes are a prefix.
@@ -177,7 +178,8 @@ def test_layout_bytes_round_trip_and_errors() -> None:
     layout = Layout(obstacles=np.random.default_rng(3).normal(size=(4, 3)), car=(1.0, -2.0, 0.5))
     data = layout.to_bytes()
     back = Layout.from_bytes(data)
-    assert back.obstacles.tobytes() == layout.obstacles.tobytes() and back.car == layout.car
+    assert back.obstacles.tobytes() == layout.obstacles.tobytes()
+    assert back.car == layout.car
     with pytest.raises(ValueError, match="needs"):
         Layout.from_bytes(data[:-1])
     with pytest.raises(ValueError, match="not a driving layout"):
@@ -192,14 +194,16 @@ def test_spec_needs_no_simulator() -> None:
     spec = task_spec("driving-block", success_radius=0.5)
     np.testing.assert_array_equal(spec.action.low, np.float32([0.0, -0.6]))
     np.testing.assert_array_equal(spec.action.high, np.float32([1.0, 0.6]))
-    assert spec.map_grid.goal_radius == 0.5 and spec.map_grid.size == (75, 75)
+    assert spec.map_grid.goal_radius == 0.5
+    assert spec.map_grid.size == (75, 75)
 
 
 def test_car_model() -> None:
     params = CarParams()
     assert "<robot" in car_urdf(params)
     left, right = ackermann_angles(0.6, params)
-    assert left > 0.6 > right > 0.5 and left < params.steer_joint_limit  # full lock fits the joint range
+    assert left > 0.6 > right > 0.5
+    assert left < params.steer_joint_limit
     assert ackermann_angles(-0.6, params) == (-right, -left)
     with pytest.raises(ValueError, match="inside the chassis"):
         car_urdf(CarParams(track=0.6))

@@ -86,7 +86,8 @@ def test_reset_moves_every_obstacle_and_spawns_clear() -> None:
             layout = Layout.from_bytes(task.reset(seed=seed).data)
             for body, (x, y, yaw) in zip(task.obstacle_bodies, layout.obstacles, strict=True):
                 position, orientation = pb.getBasePositionAndOrientation(body, physicsClientId=task.client)
-                assert np.allclose(position[:2], (x, y)) and math.isclose(
+                assert np.allclose(position[:2], (x, y))
+                assert math.isclose(
                     pb.getEulerFromQuaternion(orientation)[2], math.remainder(yaw, 2 * math.pi), abs_tol=1e-9)
             if previous is not None:
                 assert np.all(np.any(layout.obstacles != previous, axis=1))
@@ -112,7 +113,8 @@ def test_map_agrees_with_geometry(task) -> None:
     task.reset(seed=5)
     observation = task.observe()
     maps = observation.occupancy_map
-    assert maps.shape == (3, 75, 75) and maps.dtype == np.uint8
+    assert maps.shape == (3, 75, 75)
+    assert maps.dtype == np.uint8
     x, y = task.spec.map_grid.cell_centres()
     centres = np.stack([x, y], axis=-1)
     obstacles = task.obstacle_boxes()
@@ -166,7 +168,9 @@ def test_full_steering_range_steers(open_task) -> None:
     at_pose(open_task, 0.0, 0.0, 0.0)
     for _ in range(30):
         right = open_task.step([0.4, -0.6]).vector
-    assert left[6] > 0.5 and right[6] < -0.5 and math.isclose(left[1], -right[1], rel_tol=0.05)
+    assert left[6] > 0.5
+    assert right[6] < -0.5
+    assert math.isclose(left[1], -right[1], rel_tol=0.05)
 
 
 def test_throttle_sets_speed_without_bias(open_task) -> None:
@@ -212,7 +216,8 @@ def test_goals(task) -> None:
     np.testing.assert_array_equal(observation.occupancy_map[2], task.spec.map_grid.disk(goal))
     np.testing.assert_array_equal(observation.desired_goal, goal)
     task.set_goal(None)
-    assert task.observe().desired_goal is None and not task.observe().occupancy_map[2].any()
+    assert task.observe().desired_goal is None
+    assert not task.observe().occupancy_map[2].any()
     with pytest.raises(ValueError, match="shape"):
         task.set_goal(np.zeros(3))
     with pytest.raises(ValueError, match="shape"):
@@ -271,6 +276,7 @@ def test_render(task) -> None:
     task.reset(seed=6)
     task.set_goal(task.sample_random_goal(np.random.default_rng(0)))
     image = task.render()
-    assert image.shape == (300, 300, 3) and image.dtype == np.uint8
+    assert image.shape == (300, 300, 3)
+    assert image.dtype == np.uint8
     colours = {tuple(c) for c in image.reshape(-1, 3)}
     assert {(210, 40, 40), (60, 180, 75), (70, 70, 80)} <= colours  # car, goal, walls

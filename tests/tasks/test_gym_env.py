@@ -61,10 +61,12 @@ def test_step_reward_matches_compute_reward_and_truncates_at_horizon(env) -> Non
     for t in range(40):
         observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert reward == env.compute_reward(observation["achieved_goal"], observation["desired_goal"], info)
-        assert not terminated and info["steps"] == t + 1
+        assert not terminated
+        assert info["steps"] == t + 1
         rewards.append(reward)
         truncations.append(truncated)
-    assert truncations == [False] * 39 + [True] and set(rewards) == {0.0}
+    assert truncations == [False] * 39 + [True]
+    assert set(rewards) == {0.0}
     # Vectorised: a batch of relabelled goals.
     achieved = np.stack([observation["achieved_goal"]] * 3)
     desired = achieved + np.float32([[0.0, 0.0], [0.5, 0.0], [3.0, 0.0]])

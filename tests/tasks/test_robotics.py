@@ -11,8 +11,8 @@ import pytest
 
 pytest.importorskip("gymnasium_robotics")
 
-from mtasp.tasks import InvalidActionError, StartState, make_task, task_spec  # noqa: E402
-from mtasp.tasks.robotics import SNAPSHOT_VERSION, GymRoboticsTask, SnapshotError  # noqa: E402
+from mtasp.tasks import InvalidActionError, StartState, make_task, task_spec
+from mtasp.tasks.robotics import SNAPSHOT_VERSION, GymRoboticsTask, SnapshotError
 
 TASKS = ("fetch-reach", "fetch-push")
 
@@ -66,7 +66,8 @@ def test_spec_matches_live_env(task: GymRoboticsTask) -> None:
     live_low, live_high = task.goal_box
     np.testing.assert_allclose(spec.goal.low, live_low, atol=1e-6)
     np.testing.assert_allclose(spec.goal.high, live_high, atol=1e-6)
-    assert spec.occupancy_map is None and spec.success_reward == 1.0
+    assert spec.occupancy_map is None
+    assert spec.success_reward == 1.0
 
 
 def test_spec_needs_no_simulator() -> None:
@@ -94,7 +95,8 @@ def test_reset_is_deterministic_from_a_seed(task: GymRoboticsTask,
     other = fresh_tasks[task.name]
     assert task.reset(seed=11) == other.reset(seed=11)
     first = task.observe()
-    assert first.desired_goal is not None and task.is_valid_goal(first.desired_goal)
+    assert first.desired_goal is not None
+    assert task.is_valid_goal(first.desired_goal)
     assert task.reset(seed=12).data != task.reset(seed=11).data
 
 
@@ -137,7 +139,7 @@ def test_snapshot_from_another_task_is_rejected(
         reach.restore(dataclasses.replace(push_start, task="fetch-reach"))
 
 
-@pytest.mark.parametrize("corrupt, message", [
+@pytest.mark.parametrize(("corrupt", "message"), [
     (lambda data: b"XXXX" + data[4:], "bad magic"),
     (lambda data: data[:4] + (SNAPSHOT_VERSION + 1).to_bytes(2, "little") + data[6:], "version"),
     (lambda data: data[:-4], "bytes"),
@@ -212,7 +214,7 @@ def test_set_goal_and_clear_it(task: GymRoboticsTask) -> None:
     assert task.observe().desired_goal is None
 
 
-@pytest.mark.parametrize("goal, message", [
+@pytest.mark.parametrize(("goal", "message"), [
     (np.zeros(2), "shape (2,), expected (3,)"),
     (np.array([1.3, np.nan, 0.5]), "NaN or inf"),
 ])
@@ -222,7 +224,8 @@ def test_malformed_goal_raises_and_is_invalid(task: GymRoboticsTask, goal: np.nd
         task.set_goal(goal)
     assert message in str(raised.value)
     validity = task.goal_validity(goal)
-    assert not validity and message in validity.reason
+    assert not validity
+    assert message in validity.reason
 
 
 def test_goal_validity_follows_the_target_box(task: GymRoboticsTask) -> None:
@@ -237,7 +240,8 @@ def test_goal_validity_follows_the_target_box(task: GymRoboticsTask) -> None:
             goal = centre.copy()
             goal[axis] += sign * beyond
             validity = task.goal_validity(goal)
-            assert not validity and f"{'xyz'[axis]}=" in validity.reason
+            assert not validity
+            assert f"{'xyz'[axis]}=" in validity.reason
             goal[axis] -= sign * 0.04                  # back inside the box
             assert task.goal_validity(goal)
 
@@ -247,7 +251,8 @@ def test_push_goal_must_lie_on_the_table(fresh_tasks: dict[str, GymRoboticsTask]
     on_table = push.sample_random_goal(np.random.default_rng(0))
     for dz in (-0.05, 0.05):                           # below the table top / in the air
         validity = push.goal_validity(on_table + np.array([0.0, 0.0, dz]))
-        assert not validity and "z=" in validity.reason
+        assert not validity
+        assert "z=" in validity.reason
 
 
 def test_random_goals_are_seeded_valid_and_cover_the_box(task: GymRoboticsTask) -> None:
@@ -292,7 +297,9 @@ def test_success_and_reward_match_the_env_in_batches(task: GymRoboticsTask) -> N
     direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
     achieved = desired + direction * rng.uniform(0.0, 0.1, size=(4, 64, 1))
     success = task.is_success(achieved, desired)
-    assert success.shape == (4, 64) and success.dtype == bool and 0 < success.mean() < 1
+    assert success.shape == (4, 64)
+    assert success.dtype == bool
+    assert 0 < success.mean() < 1
     np.testing.assert_array_equal(success, task.env._is_success(achieved, desired).astype(bool))
     reward = task.compute_reward(achieved, desired)
     assert reward.dtype == np.float32

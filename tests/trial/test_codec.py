@@ -34,7 +34,8 @@ def test_arrays_travel_as_little_endian_float32():
     data = codec.encode_array(np.array([1.5, -2.0], dtype=np.float64))
     assert data == np.array([1.5, -2.0], dtype="<f4").tobytes()
     decoded = codec.decode_array(data, (2,), "x")
-    assert decoded.dtype == np.float32 and decoded.flags.writeable
+    assert decoded.dtype == np.float32
+    assert decoded.flags.writeable
     with pytest.raises(codec.CodecError, match=r"x: 8 bytes, expected 12 \(float32\[3\]\)"):
         codec.decode_array(data, (3,), "x")
 
@@ -44,7 +45,8 @@ def test_fetch_reach_observations_round_trip(fetch_reach: GoalTask):
     fetch_reach.set_goal(None)
     teacher_view = fetch_reach.step(np.full(4, 0.3, dtype=np.float32))
     message = wire(codec.encode_observation(Tick("teacher", 1, teacher_view), fetch_reach.spec))
-    assert codec.message_role(message) == "teacher" and message.step == 1
+    assert codec.message_role(message) == "teacher"
+    assert message.step == 1
     assert_same_observation(codec.decode_observation(message, fetch_reach.spec), teacher_view)
 
     fetch_reach.set_goal(fetch_reach.achieved_goal() + 0.05)
@@ -105,7 +107,8 @@ def test_an_invalid_goal_outcome_keeps_the_unplayed_learner(fetch_reach: GoalTas
                           steps={"teacher": 4, "student": 0}, attempted={"student": False},
                           success={"student": False}, rewards={"teacher": -2.0})
     decoded = codec.decode_outcome(wire(codec.encode_outcome(outcome)), fetch_reach.spec)
-    assert decoded.attempted == {"student": False} and decoded.rewards == {"teacher": -2.0}
+    assert decoded.attempted == {"student": False}
+    assert decoded.rewards == {"teacher": -2.0}
     assert decoded.invalid_reason == "too far"
 
 
@@ -133,7 +136,10 @@ def test_phase_end_and_final_observation_carry_the_outcome(fetch_reach: GoalTask
     tick = Tick(None, 1, view, PhaseEnd("student", view, terminated=True, truncated=False))
     message = wire(codec.encode_observation(tick, fetch_reach.spec, outcome))
     assert codec.message_role(message) is None
-    assert message.ended.phase == pb.PHASE_STUDENT and message.ended.terminated
-    assert message.outcome.complete and message.outcome.student_success
+    assert message.ended.phase == pb.PHASE_STUDENT
+    assert message.ended.terminated
+    assert message.outcome.complete
+    assert message.outcome.student_success
     failed = wire(codec.encode_observation(tick, fetch_reach.spec, outcome, error="boom"))
-    assert not failed.outcome.complete and failed.outcome.error == "boom"
+    assert not failed.outcome.complete
+    assert failed.outcome.error == "boom"

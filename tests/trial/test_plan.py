@@ -13,7 +13,8 @@ def test_every_preset_loads_and_names_a_registered_task():
     assert {"driving-block", "driving-racetrack", "fetch-reach", "fetch-reach-quick"} <= set(preset_names())
     for name in preset_names():
         config = load_run_config(name)
-        assert isinstance(config, RunConfig) and config.algorithm().task == config.task
+        assert isinstance(config, RunConfig)
+        assert config.algorithm().task == config.task
 
 
 def test_overrides_apply_after_the_preset_and_bad_ones_are_named():
@@ -31,7 +32,8 @@ def test_episodes_give_each_teacher_m_goals_with_stable_distinct_seeds():
     config = load_run_config("fetch-reach-quick", None, sets)
     plans = training_trials(config, "r", 4)
     assert [p.teacher_index for p in plans] == [0, 0, 1, 1, 2, 2]
-    assert {p.episode_trials for p in plans} == {6} and len({p.trial_id for p in plans}) == 6
+    assert {p.episode_trials for p in plans} == {6}
+    assert len({p.trial_id for p in plans}) == 6
     assert [p.seed for p in plans] == [p.seed for p in training_trials(config, "other-run", 4)]
     assert not {p.seed for p in plans} & {p.seed for p in training_trials(config, "r", 5)}
     assert plans[0].actor_seed(0, "teacher") != plans[0].actor_seed(0, "student")

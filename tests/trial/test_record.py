@@ -62,10 +62,12 @@ def test_samples_rebuild_the_in_process_rollout(fetch_reach: GoalTask, learners)
     result = record(fetch_reach, trial_samples(fetch_reach, turn)).finish()
     outcome, phases = run_turn(fetch_reach, turn, policies(), 0.0, np.random.default_rng(0))
 
-    assert not result.error and result.samples == 6 + 5 * len(learners) + 1
+    assert not result.error
+    assert result.samples == 6 + 5 * len(learners) + 1
     assert (result.episode, result.trial_index, result.episode_trials, result.mode) == (4, 2, 8, "train")
     rollout = result.rollout
-    assert rollout.teacher_index == 1 and rollout.goal_valid == outcome.goal_valid
+    assert rollout.teacher_index == 1
+    assert rollout.goal_valid == outcome.goal_valid
     np.testing.assert_array_equal(rollout.goal, outcome.goal)
     for role, expected in phases.items():
         rebuilt = getattr(rollout, role)
@@ -91,11 +93,13 @@ def test_a_lost_sample_is_an_error_naming_the_trial(fetch_reach: GoalTask):
 def test_a_trial_without_outcome_is_a_failed_trial(fetch_reach: GoalTask):
     samples = trial_samples(fetch_reach, TurnConfig(mode="eval", seed=1, teacher_steps=1, student_steps=3))
     result = record(fetch_reach, samples[:-1], pb.MODE_EVAL).finish()
-    assert result.rollout is None and "without an outcome" in result.error
+    assert result.rollout is None
+    assert "without an outcome" in result.error
 
 
 def test_an_error_outcome_is_reported(fetch_reach: GoalTask):
     outcome = pb.TrialOutcome(complete=False, error="simulator exploded")
     final = pb.Observation(phase=pb.PHASE_DONE, outcome=outcome)
     result = record(fetch_reach, [(final, {})]).finish()
-    assert result.error == "simulator exploded" and result.samples == 1
+    assert result.error == "simulator exploded"
+    assert result.samples == 1

@@ -55,11 +55,14 @@ def test_train_turn_runs_teacher_then_student_from_the_same_start(fetch_reach: G
     # The teacher sees no goal; its goal is its last achieved goal, and the student starts over from s0.
     assert all(t.observation.desired_goal is None for t in ticks[:5])
     teacher_end = ticks[5].ended
-    assert teacher_end.role == "teacher" and teacher_end.truncated and not teacher_end.terminated
+    assert teacher_end.role == "teacher"
+    assert teacher_end.truncated
+    assert not teacher_end.terminated
     np.testing.assert_array_equal(outcome.goal, teacher_end.observation.achieved_goal)
     np.testing.assert_array_equal(ticks[5].observation.vector, ticks[0].observation.vector)
     np.testing.assert_array_equal(ticks[5].observation.desired_goal, outcome.goal)
-    assert outcome.goal_valid and outcome.steps == {"teacher": 5, "student": 4}
+    assert outcome.goal_valid
+    assert outcome.steps == {"teacher": 5, "student": 4}
     assert outcome.attempted == {"student": True}
     # A student that stays at s0 does not reach the teacher's goal: R_T = +alpha, R_S = 0.
     assert outcome.success == {"student": False}
@@ -74,7 +77,8 @@ def test_student_phase_ends_on_success_and_the_teacher_is_penalised(fetch_reach:
 
     assert outcome.success == {"student": True}
     assert outcome.steps["student"] < 40
-    assert ticks[-1].ended.terminated and not ticks[-1].ended.truncated
+    assert ticks[-1].ended.terminated
+    assert not ticks[-1].ended.truncated
     assert fetch_reach.is_success(ticks[-1].observation.achieved_goal, outcome.goal)
     assert outcome.rewards == {"teacher": -REWARDS.alpha, "student": REWARDS.beta}
 
@@ -89,7 +93,8 @@ def test_an_invalid_goal_skips_the_student(fetch_reach: GoalTask, monkeypatch: p
     outcome = machine.outcome
 
     assert phases(ticks) == ["teacher"] * 3 + [None]
-    assert not outcome.goal_valid and outcome.invalid_reason == "out of the box"
+    assert not outcome.goal_valid
+    assert outcome.invalid_reason == "out of the box"
     assert outcome.attempted == {"student": False, "intern": False}
     assert outcome.rewards == {"teacher": -REWARDS.gamma}
 
@@ -112,7 +117,8 @@ def test_eval_turn_is_the_student_alone_on_a_seeded_random_goal(fetch_reach: Goa
         machine = TurnMachine(fetch_reach, config)
         ticks = play(machine, random_policy(3))
         assert phases(ticks) == ["student", "student", None]
-        assert machine.outcome.teacher_index == -1 and "teacher" not in machine.outcome.rewards
+        assert machine.outcome.teacher_index == -1
+        assert "teacher" not in machine.outcome.rewards
         return machine.outcome.goal
 
     np.testing.assert_array_equal(goal_of(21), goal_of(21))
@@ -132,7 +138,7 @@ def test_replay_turn_restores_the_recorded_start_and_goal(fetch_reach: GoalTask)
     np.testing.assert_array_equal(ticks[0].observation.desired_goal, train.outcome.goal)
 
 
-@pytest.mark.parametrize("kwargs, message", [
+@pytest.mark.parametrize(("kwargs", "message"), [
     (dict(mode="play"), "mode"),
     (dict(mode="train", teacher_steps=0), "teacher_steps"),
     (dict(mode="train", learners=("intern",)), "need the student"),

@@ -20,8 +20,8 @@ SAMPLE_FIELDS = ("info", "observations", "actions", "rewards", "messages",
 class Sample:
     """What happened on one tick, kept as plain references until a datalog needs the proto."""
 
-    __slots__ = ("tick_id", "timestamp", "state", "special_events", "observations", "actions",
-                 "rewards", "messages", "default_actors", "unavailable_actors", "out_of_sync")
+    __slots__ = ("actions", "default_actors", "messages", "observations", "out_of_sync", "rewards",
+                 "special_events", "state", "tick_id", "timestamp", "unavailable_actors")
 
     def __init__(self, tick_id: int, timestamp: int, nb_actors: int, out_of_sync: bool = False) -> None:
         self.out_of_sync = out_of_sync

@@ -73,7 +73,7 @@ def racetrack_task_spec(*, seed: int | None = None, **options: Any) -> TaskSpec:
 
 
 __all__ = [
-    "BLOCK", "RACETRACK", "MAP_CHANNELS", "OBSERVATION_LAYOUT", "Arena", "BlockArena", "CarParams",
+    "BLOCK", "MAP_CHANNELS", "OBSERVATION_LAYOUT", "RACETRACK", "Arena", "BlockArena", "CarParams",
     "DrivingConfig", "Layout", "RacetrackArena", "block_task_spec", "driving_spec",
     "make_block_task", "make_racetrack_task", "racetrack_task_spec",
 ]

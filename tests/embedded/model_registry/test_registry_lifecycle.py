@@ -158,4 +158,5 @@ def test_a_taken_port_is_a_clear_error(registry_factory: Factory, tmp_path: Path
     running = registry_factory()
     result = run_cli("--port", str(running.port), "--archive_dir", str(tmp_path / "other"))
     assert result.returncode == 2, result.stderr
-    assert f"127.0.0.1:{running.port}" in result.stderr and "Traceback" not in result.stderr
+    assert f"127.0.0.1:{running.port}" in result.stderr
+    assert "Traceback" not in result.stderr

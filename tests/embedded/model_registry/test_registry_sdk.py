@@ -58,7 +58,8 @@ def test_store_publish_list_and_retrieve(shared_registry: RegistryProcess) -> No
         assert stored.hash == sha256_b64(b"weights-1")
         assert dict(stored.properties) == {"step": "100"}
         assert (published.iteration, published.stored) == (2, False)
-        assert stored.timestamp > 0 and published.timestamp >= stored.timestamp
+        assert stored.timestamp > 0
+        assert published.timestamp >= stored.timestamp
 
         assert await registry.retrieve_model("policy", 1) == b"weights-1"
         assert await registry.retrieve_model("policy", 2) == b"weights-22"

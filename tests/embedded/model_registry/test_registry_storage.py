@@ -130,8 +130,10 @@ def test_cache_evicts_least_recently_used_unpinned_entries() -> None:
     cache.put(("m", 5), b"5", pinned=True)
     assert list(cache.keys()) == [("m", 2), ("m", 4), ("m", 5)]  # over the bound, but all pinned
     cache.unpin(("m", 2))
-    assert evicted[-1] == ("m", 2) and list(cache.keys()) == [("m", 4), ("m", 5)]
+    assert evicted[-1] == ("m", 2)
+    assert list(cache.keys()) == [("m", 4), ("m", 5)]
     cache.remove_model("m")
-    assert len(cache) == 0 and len(evicted) == 3
+    assert len(cache) == 0
+    assert len(evicted) == 3
     with pytest.raises(ValueError, match="at least 1"):
         VersionCache(0)

@@ -41,7 +41,8 @@ def test_optional_actors_that_time_out(orchestrator, app):
                                        ["ACTIVE", 1, "steady:1"]]
     assert env_ticks[2]["actions"][0] == ["ACTIVE", 2, "with_default:2"]
     sample1 = samples(app, "optional-timeouts")[1]
-    assert sample1["default"] == [0] and sample1["unavailable"] == [1]
+    assert sample1["default"] == [0]
+    assert sample1["unavailable"] == [1]
     assert [a[0] for a in sample1["actions"]] == [-2, -2, 1]
     assert len(env_ticks) == 4  # the trial went on to max_steps
 

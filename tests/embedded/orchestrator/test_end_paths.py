@@ -50,7 +50,8 @@ def test_soft_terminate_ends_after_the_next_round(orchestrator, app):
 
     env = events(app, "soft", "env")
     types = [e["type"] for e in env if e["actions"]]
-    assert len(types) >= 3 and types == ["ACTIVE"] * (len(types) - 1) + ["ENDING"]
+    assert len(types) >= 3
+    assert types == ["ACTIVE"] * (len(types) - 1) + ["ENDING"]
     assert [e["tick"] for e in env if e["actions"]] == list(range(len(types)))
     assert env[-1]["type"] == "FINAL"
     bob = events(app, "soft", "bob")

@@ -76,8 +76,11 @@ def test_duplicate_id_gets_an_empty_id_and_trial_info(orchestrator, app):
     first, second, actors, info, everything, versions = control(orchestrator, scenario)
     assert (first, second) == ("dup", "")
     assert [(a.actor_name, a.actor_class_name) for a in actors] == [("a", "teacher")]
-    assert info.state == cogment.TrialState.RUNNING and info.env_name == "env" and info.tick_id == 0
-    assert dict(info.properties) == {"purpose": "info"} and info.duration > 0
+    assert info.state == cogment.TrialState.RUNNING
+    assert info.env_name == "env"
+    assert info.tick_id == 0
+    assert dict(info.properties) == {"purpose": "info"}
+    assert info.duration > 0
     assert "dup" in [i.trial_id for i in everything]
     assert versions["cogment"] == "2.22.0"
 
@@ -111,11 +114,14 @@ def test_datalog_buffering_and_excluded_fields(orchestrator, app):
         await run_trial(controller, params, "excluded")
     control(orchestrator, scenario)
     logged = records(app, "excluded", "datalog")
-    assert logged[0]["ev"] == "params" and logged[0]["user_id"] == "tests"
-    assert logged[0]["nb_buffered_ticks"] == 3 and logged[0]["max_steps"] == 2
+    assert logged[0]["ev"] == "params"
+    assert logged[0]["user_id"] == "tests"
+    assert logged[0]["nb_buffered_ticks"] == 3
+    assert logged[0]["max_steps"] == 2
     sampled = [r for r in logged if r["ev"] == "sample"]
     assert [s["tick"] for s in sampled] == [0, 1, 2, 3]
-    assert not any(s["has_obs"] for s in sampled) and all(s["has_info"] for s in sampled)
+    assert not any(s["has_obs"] for s in sampled)
+    assert all(s["has_info"] for s in sampled)
     assert all(len(s["actions"]) == 1 for s in sampled)
     assert sampled[-1]["actions"] == [[-2, ""]]  # no action after the final observation
 

@@ -107,7 +107,8 @@ def test_gc_frequency_max_inactivity_and_prometheus(logs, app):
         orchestrator.process.stop()
     stale_events = [e for s in samples(app, "stale") for e in s["events"]]
     assert "Forced termination: The trial was inactive for too long" in stale_events
-    assert "stale" not in known_after_gc and "quick" in known_after_gc
+    assert "stale" not in known_after_gc
+    assert "quick" in known_after_gc
     assert again == "stale"  # the purged id can be used again
     assert "orchestrator_trial_duration_seconds_count 3.0" in metrics
     assert "orchestrator_tick_duration_seconds_count" in metrics
