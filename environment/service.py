@@ -37,7 +37,7 @@ def _leave(machine: TurnMachine, roles: list[Role]) -> Tick | None:
     return next((tick for tick in ticks if tick is not None), None)
 
 
-class TrialFailure(Exception):
+class TrialError(Exception):
     """Ends a trial with an error outcome; the message says why."""
 
 
@@ -67,16 +67,16 @@ class EnvironmentService:
             task = await self.offload(self.tasks.acquire, config.task, config.task_options_json)
             machine = TurnMachine(task, codec.decode_env_config(config, learners, task.spec))
             if machine.config.mode == "train" and "teacher" not in names:
-                raise TrialFailure("a training trial needs a teacher actor")
+                raise TrialError("a training trial needs a teacher actor")
             tick = await self.offload(machine.start)
             session.start([("*", codec.encode_observation(tick, task.spec))])
             started = True
             await self._run(session, machine, tick, indices, names)
         except Exception as error:  # any failure ends this trial, not the service (logged below)
             healthy = False
-            reason = str(error) if isinstance(error, TrialFailure) else f"{type(error).__name__}: {error}"
+            reason = str(error) if isinstance(error, TrialError) else f"{type(error).__name__}: {error}"
             log.error("trial %s failed: %s", session.get_trial_id(), reason,
-                      exc_info=not isinstance(error, TrialFailure | codec.CodecError))
+                      exc_info=not isinstance(error, TrialError | codec.CodecError))
             await self._end_failed(session, config, reason, started)
         finally:
             if task is not None:
@@ -90,7 +90,7 @@ class EnvironmentService:
             if acting is None:
                 continue  # ended: the SDK wants the implementation to run until the final event
             if event.type == cogment.EventType.ENDING:
-                raise TrialFailure("the trial was terminated before the turn finished")
+                raise TrialError("the trial was terminated before the turn finished")
             if event.type != cogment.EventType.ACTIVE or not event.actions:
                 continue
             absent = [role for role in OPTIONAL_LEARNERS if role in machine.config.learners
@@ -101,7 +101,7 @@ class EnvironmentService:
             else:
                 received = event.actions[indices[acting]]
                 if received.status != cogment.ActorStatus.ACTIVE or received.action is None:
-                    raise TrialFailure(f"the {acting} actor did not act at step {tick.step} "
+                    raise TrialError(f"the {acting} actor did not act at step {tick.step} "
                                        f"({received.status.name})")
                 values = codec.decode_action(received.action, spec)
                 tick = await self.offload(machine.step, values)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import itertools
 import json
 import textwrap
 import types
@@ -227,9 +228,12 @@ def save_config(config: Any, path: str | Path) -> None:
 def field_docs(cls: type) -> dict[str, str]:
     """Each field's docstring (the string literal right below it in the class body)."""
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body  # type: ignore[attr-defined]
+    class_def = tree.body[0]
+    if not isinstance(class_def, ast.ClassDef):
+        raise TypeError(f"{cls!r} is not a class")
+    body = class_def.body
     docs: dict[str, str] = {}
-    for node, following in zip(body, body[1:], strict=False):
+    for node, following in itertools.pairwise(body):
         if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
                 and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
                 and isinstance(following.value.value, str)):

@@ -13,8 +13,8 @@ import copy
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+from torch.nn.functional import mse_loss
 
 from mtasp.config.algorithm import TD3Config
 from mtasp.learning.networks import CriticNet, PolicyNet
@@ -130,7 +130,7 @@ class TD3:
             target = td_target(batch.reward, batch.terminated, batch.truncated,
                                torch.minimum(q1_next, q2_next), c.discount)
         q1, q2 = self.critic(batch.vector, batch.maps, batch.action)
-        loss = F.mse_loss(q1, target) + F.mse_loss(q2, target)
+        loss = mse_loss(q1, target) + mse_loss(q2, target)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_optimizer.step()

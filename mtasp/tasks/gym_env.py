@@ -54,7 +54,8 @@ class GoalTaskEnv(gym.Env):
         render_mode: ``None`` or ``"rgb_array"`` (the task's top-down ``render()``).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    # RUF012: Gymnasium's Env declares metadata as a plain class attribute; a ClassVar here clashes with it.
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 30}  # noqa: RUF012
 
     def __init__(self, task: str | GoalTask, *, horizon: int = 250, render_mode: str | None = None,
                  task_options: dict[str, Any] | None = None) -> None:

@@ -83,7 +83,8 @@ def test_kill_9_of_the_trainer_and_of_mtasp_train_then_resume_loses_and_duplicat
     os.kill(service_pid(run_dir, "datalog"), signal.SIGKILL)
     code, stderr = finish(process, 120)
     assert code == 3, stderr
-    assert f"mtasp train --resume {run_dir}" in stderr and "Traceback" not in stderr, stderr
+    assert f"mtasp train --resume {run_dir}" in stderr, stderr
+    assert "Traceback" not in stderr, stderr
 
     # 2. Resumed, then mtasp train itself dies in mid-run: its services die with it.
     process = start("--resume", str(run_dir), "--no-progress")
@@ -132,7 +133,8 @@ def test_kill_9_of_the_actor_service_is_restarted_and_its_lost_trials_retried(tm
     assert service_pid(run_dir, "actors") != actors
     launched = json.loads((run_dir / "launcher_stats.json").read_text())
     trained = json.loads((run_dir / "trainer_stats.json").read_text())
-    assert launched["trials_lost"] >= 1 and launched["retries"] == launched["trials_lost"], launched
+    assert launched["trials_lost"] >= 1, launched
+    assert launched["retries"] == launched["trials_lost"], launched
     assert trained["trials_lost"] == launched["trials_lost"]
     documented = ("Required actors", "Failed to initialize all actors")
     assert all(any(reason in lost["reason"] for reason in documented) for lost in launched["lost"]), launched

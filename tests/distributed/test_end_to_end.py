@@ -147,7 +147,9 @@ def test_a_dead_environment_stops_the_run_with_a_clear_error(tmp_path: Path):
             process.communicate()
     assert process.returncode == 3, stderr
     error = [line for line in stderr.splitlines() if "error:" in line]
-    assert error and "the environment service died" in error[0] and "Traceback" not in stderr, stderr
+    assert error, stderr
+    assert "the environment service died" in error[0], stderr
+    assert "Traceback" not in stderr, stderr
     assert f"mtasp train --resume {run_dir}" in error[0]
     assert time.monotonic() - started < 90
     assert "stopped" in stderr.splitlines()[-1] or "stopped" in stderr

@@ -144,7 +144,9 @@ def test_from_goals_with_another_tasks_dataset_names_the_file(tmp_path: Path):
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     line = result.stderr.strip().splitlines()[-1]
-    assert "goals.jsonl" in line and "fetch-reach" in line and "driving-block" in line, line
+    assert "goals.jsonl" in line, line
+    assert "fetch-reach" in line, line
+    assert "driving-block" in line, line
 
 
 def test_an_intern_for_a_run_that_does_not_exist_gets_a_clear_error(tmp_path: Path):
@@ -234,7 +236,9 @@ def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_r
         wait_until(lambda: _json(stats).get("updates", 0) >= 1 or train.poll() is not None, 120,
                    "the intern's first update")
         first = _json(stats)
-        assert first["transitions"] > 0 and first["updates"] >= 1 and first["version"] >= 1, first
+        assert first["transitions"] > 0, first
+        assert first["updates"] >= 1, first
+        assert first["version"] >= 1, first
         interns[0].send_signal(signal.SIGKILL)
         interns[0].wait(30)
         # Attach again; this one stays until the run ends, and scores itself at each evaluation.

@@ -29,7 +29,8 @@ def cli(capsys, *argv: str) -> subprocess.CompletedProcess:
 def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.strip().splitlines() if "error:" in line]
-    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
     for fragment in fragments:
         assert fragment in lines[0], lines[0]
 

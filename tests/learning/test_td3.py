@@ -3,6 +3,8 @@ updates, the BC term, and the action penalty."""
 
 from __future__ import annotations
 
+import itertools
+
 import torch
 
 from mtasp.config import NetworkConfig, TD3Config
@@ -68,9 +70,8 @@ def test_actor_and_targets_update_only_every_policy_delay_steps() -> None:
         metrics = td3.update(_batch())
         snapshots.append((td3.policy.torso[0].weight.clone(), td3.critic_target.q1[0].weight.clone(),
                           "actor_loss" in metrics))
-    changed = [not torch.equal(a, b) for (a, _, _), (b, _, _) in zip(snapshots, snapshots[1:], strict=False)]
-    target_changed = [not torch.equal(a, b)
-                      for (_, a, _), (_, b, _) in zip(snapshots, snapshots[1:], strict=False)]
+    changed = [not torch.equal(a, b) for (a, _, _), (b, _, _) in itertools.pairwise(snapshots)]
+    target_changed = [not torch.equal(a, b) for (_, a, _), (_, b, _) in itertools.pairwise(snapshots)]
     assert [s[2] for s in snapshots] == [False, False, True, False, False, True]
     assert changed == [False, True, False, False, True]       # steps 2->3 and 5->6
     assert target_changed == [False, True, False, False, True]

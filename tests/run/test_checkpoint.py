@@ -152,6 +152,7 @@ def test_a_damaged_checkpoint_or_a_foreign_goal_dataset_is_named_and_nothing_cha
     result = _resume(killed_run)
     assert result.returncode == 2, result.stderr
     error = result.stderr.strip().splitlines()[-1]
-    assert f"{killed_run}/{named}" in error and "Traceback" not in result.stderr, result.stderr
+    assert f"{killed_run}/{named}" in error, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
     assert _snapshot(killed_run) == before
     assert not (killed_run / "logs").exists()  # no service was started

@@ -120,7 +120,8 @@ def test_map_agrees_with_geometry(task) -> None:
     obstacles = task.obstacle_boxes()
     for i, box in enumerate(obstacles):  # every obstacle's footprint is in channel 1
         covered = points_in_boxes(centres, box)[..., 0]
-        assert covered.sum() > 0 and np.all(maps[1][covered]), f"obstacle {i}"
+        assert covered.sum() > 0, f"obstacle {i}"
+        assert np.all(maps[1][covered]), f"obstacle {i}"
     border = np.abs(centres).max(-1) > task.arena.interior + 0.2  # the border walls
     assert np.all(maps[1][border])
     free = task.arena.free(centres, obstacles) & (np.abs(centres).max(-1) < task.arena.interior - 0.4)

@@ -35,7 +35,7 @@ def env():
 
 
 def test_observation_keys_and_random_valid_goal(env) -> None:
-    observation, info = env.reset(seed=0)
+    observation, _info = env.reset(seed=0)
     assert set(observation) == {"observation", "achieved_goal", "desired_goal", "occupancy_map"}
     assert observation["occupancy_map"].shape == (3, 75, 75)
     assert env.observation_space.contains(observation)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
 
@@ -132,7 +133,7 @@ def test_snapshot_from_another_task_is_rejected(
         fresh_tasks: dict[str, GymRoboticsTask]) -> None:
     reach, push = fresh_tasks["fetch-reach"], fresh_tasks["fetch-push"]
     push_start = push.reset(seed=1)
-    with pytest.raises(SnapshotError, match="'fetch-push'.*'fetch-reach'"):
+    with pytest.raises(SnapshotError, match=r"'fetch-push'.*'fetch-reach'"):
         reach.restore(push_start)
     # Relabelled start states are caught by the header, not only by StartState.task.
     with pytest.raises(SnapshotError, match="snapshot of task 'fetch-push'"):
@@ -220,9 +221,8 @@ def test_set_goal_and_clear_it(task: GymRoboticsTask) -> None:
 ])
 def test_malformed_goal_raises_and_is_invalid(task: GymRoboticsTask, goal: np.ndarray,
                                               message: str) -> None:
-    with pytest.raises(ValueError) as raised:
+    with pytest.raises(ValueError, match=re.escape(message)):
         task.set_goal(goal)
-    assert message in str(raised.value)
     validity = task.goal_validity(goal)
     assert not validity
     assert message in validity.reason
@@ -275,7 +275,7 @@ def test_goal_sampling_leaves_the_env_stream_alone(task: GymRoboticsTask) -> Non
 
 
 def test_sample_random_goal_needs_a_generator(task: GymRoboticsTask) -> None:
-    with pytest.raises(TypeError, match="numpy.random.Generator"):
+    with pytest.raises(TypeError, match=r"numpy\.random\.Generator"):
         task.sample_random_goal(0)
 
 

@@ -82,7 +82,7 @@ def test_actions_round_trip_and_idle_actions_are_refused(fetch_reach: GoalTask):
     np.testing.assert_array_equal(codec.decode_action(message, fetch_reach.spec), values)
     with pytest.raises(codec.CodecError, match="idle"):
         codec.decode_action(codec.idle_action(), fetch_reach.spec)
-    with pytest.raises(codec.CodecError, match="action.values"):
+    with pytest.raises(codec.CodecError, match=r"action\.values"):
         codec.decode_action(pb.Action(values=b"\0" * 12), fetch_reach.spec)
 
 

@@ -27,13 +27,14 @@ from mtasp.errors import UserError
 T = TypeVar("T")
 
 # setting -> (environment variable of the official registry, default)
-SETTINGS: dict[str, tuple[str, object]] = {
-    "port": ("COGMENT_MODEL_REGISTRY_PORT", 9002),
+# setting -> (its environment variable, its default as that variable would spell it)
+SETTINGS: dict[str, tuple[str, str]] = {
+    "port": ("COGMENT_MODEL_REGISTRY_PORT", "9002"),
     "archive_dir": ("COGMENT_MODEL_REGISTRY_ARCHIVE_DIR", ".cogment/model_registry"),
-    "cache_max_items": ("COGMENT_MODEL_REGISTRY_VERSION_CACHE_MAX_ITEMS", 100),
+    "cache_max_items": ("COGMENT_MODEL_REGISTRY_VERSION_CACHE_MAX_ITEMS", "100"),
     "sent_version_chunk_size": ("COGMENT_MODEL_REGISTRY_SENT_MODEL_VERSION_DATA_CHUNK_SIZE",
-                                DEFAULT_SENT_VERSION_CHUNK_SIZE),
-    "grpc_reflection": ("COGMENT_MODEL_REGISTRY_GRPC_REFLECTION", False),
+                                str(DEFAULT_SENT_VERSION_CHUNK_SIZE)),
+    "grpc_reflection": ("COGMENT_MODEL_REGISTRY_GRPC_REFLECTION", "false"),
     "log_level": ("COGMENT_LOG_LEVEL", "info"),
 }
 
@@ -69,7 +70,7 @@ def _setting(args: argparse.Namespace, name: str, parse: Callable[[str], T]) -> 
     env, default = SETTINGS[name]
     text = os.environ.get(env)
     if text is None or text == "":
-        return default  # type: ignore[return-value]
+        return parse(default)
     try:
         return parse(text)
     except ValueError as error:

@@ -113,18 +113,18 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
         self._registry = registry
         self._chunk_size = sent_version_chunk_size
 
-    async def CreateOrUpdateModel(self, request, context):
+    async def CreateOrUpdateModel(self, request, context):  # noqa: N802 (gRPC's name)
         async with _status_on_error(context):
             info = ModelInfo(request.model_info.model_id, dict(request.model_info.user_data))
             await self._registry.create_or_update_model(info)
         return registry_api.CreateOrUpdateModelReply()
 
-    async def DeleteModel(self, request, context):
+    async def DeleteModel(self, request, context):  # noqa: N802 (gRPC's name)
         async with _status_on_error(context):
             await self._registry.delete_model(request.model_id)
         return registry_api.DeleteModelReply()
 
-    async def RetrieveModels(self, request, context):
+    async def RetrieveModels(self, request, context):  # noqa: N802 (gRPC's name)
         async with _status_on_error(context):
             offset = _parse_handle(request.model_handle, "model_handle")
             if request.model_ids:
@@ -137,7 +137,7 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
             next_model_handle=str(offset + len(infos)),
         )
 
-    async def CreateVersion(self, request_iterator, context):
+    async def CreateVersion(self, request_iterator, context):  # noqa: N802 (gRPC's name)
         async with _status_on_error(context):
             received = await self._receive_version(request_iterator)
             header = received.header
@@ -187,7 +187,7 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
                                       f" announced {header.data_hash!r}")
         return _ReceivedVersion(header, b"".join(chunks), data_hash)
 
-    async def RetrieveVersionInfos(self, request, context):
+    async def RetrieveVersionInfos(self, request, context):  # noqa: N802 (gRPC's name)
         async with _status_on_error(context):
             start = _parse_handle(request.version_handle, "version_handle")
             if request.version_numbers:
@@ -204,13 +204,13 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
             next_version_handle=str(next_handle),
         )
 
-    async def RetrieveVersionData(self, request, context):
+    async def RetrieveVersionData(self, request, context):  # noqa: N802 (gRPC's name)
         async with _status_on_error(context):
             data = await self._registry.version_data(request.model_id, request.version_number)
         for chunk in _chunks(data, self._chunk_size):
             yield registry_api.RetrieveVersionDataReplyChunk(data_chunk=chunk)
 
-    async def VersionUpdate(self, request, context):
+    async def VersionUpdate(self, request, context):  # noqa: N802 (gRPC's name)
         try:
             # The official registry answers INVALID_ARGUMENT, not NOT_FOUND, for an unknown model.
             self._registry.get_model(request.model_id)
@@ -220,12 +220,12 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
             async for info in self._registry.watch_latest(request.model_id):
                 yield registry_api.VersionUpdateReply(version_info=_version_info_pb(info))
 
-    async def Version(self, request, context):
+    async def Version(self, request, context):  # noqa: N802 (gRPC's name)
         return common_api.VersionInfo(versions=[
             common_api.VersionInfo.Version(name="mtasp-model-registry", version=mtasp.__version__),
         ])
 
-    async def Status(self, request, context):
+    async def Status(self, request, context):  # noqa: N802 (gRPC's name)
         reply = common_api.StatusReply()
         for name in request.names:
             if name in ("overall_load", "*"):

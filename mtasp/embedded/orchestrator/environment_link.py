@@ -107,15 +107,7 @@ class EnvironmentLink:
                 return
             state = reply.state
             if state == NORMAL:
-                kind = reply.WhichOneof("data")
-                if kind == "observation_set":
-                    trial.env_observed(reply.observation_set, self.last_received)
-                elif kind == "reward":
-                    trial.reward_received(self.name, reply.reward)
-                elif kind == "message":
-                    trial.message_received(self.name, reply.message)
-                elif kind == "details":
-                    log.info("trial %s: environment details: %s", trial.id, reply.details)
+                self._received(reply)
             elif state == LAST:
                 self.last_received = True
             elif state == LAST_ACK:
@@ -125,6 +117,19 @@ class EnvironmentLink:
             elif state == END:
                 log.warning("trial %s: environment sent END [%s]", trial.id, reply.details)
                 return
+
+    def _received(self, reply: environment_pb2.EnvRunTrialOutput) -> None:
+        """A NORMAL message: observations, a reward, a message or details, into the trial."""
+        trial = self.trial
+        kind = reply.WhichOneof("data")
+        if kind == "observation_set":
+            trial.env_observed(reply.observation_set, self.last_received)
+        elif kind == "reward":
+            trial.reward_received(self.name, reply.reward)
+        elif kind == "message":
+            trial.message_received(self.name, reply.message)
+        elif kind == "details":
+            log.info("trial %s: environment details: %s", trial.id, reply.details)
 
     def _stream_lost(self, reason: str) -> None:
         # Before init_output, a failure is an init failure, which run() reports.

@@ -73,7 +73,11 @@ def resolve_endpoint(url: str) -> Endpoint:
         if not url:
             raise ParamsError("Invalid empty endpoint")
         raise ParamsError(f"Unknown endpoint scheme (must be 'grpc' or 'cogment'): [{url}]")
-    host = lower[len("cogment://"):]
+    return _cogment_endpoint(url, lower[len("cogment://"):])
+
+
+def _cogment_endpoint(url: str, host: str) -> Endpoint:
+    """A ``cogment://HOST`` endpoint: only the client-actor marker; ``discover`` needs a Directory."""
     if host == "client":
         return Endpoint(None)
     if host.startswith("client"):

@@ -41,7 +41,7 @@ EnvInput = environment_pb2.EnvRunTrialInput
 Observation = common_pb2.Observation
 
 
-class RequiredActorsUnavailable(Exception):
+class RequiredActorsUnavailableError(Exception):
     pass
 
 
@@ -263,7 +263,7 @@ class Trial:
                 self._special_event("Maximum number of steps reached")
         try:
             message = self._action_set()
-        except RequiredActorsUnavailable as error:
+        except RequiredActorsUnavailableError as error:
             self.terminate(f"Action processing requirement failure [{error}]")
             return
         self._environment().dispatch_actions(message, last)
@@ -295,7 +295,7 @@ class Trial:
                 action_set.unavailable_actors.append(index)
                 sample.unavailable_actors.append(index)
         if missing_required:
-            raise RequiredActorsUnavailable(f"Required actors [{', '.join(missing_required)}] "
+            raise RequiredActorsUnavailableError(f"Required actors [{', '.join(missing_required)}] "
                                             f"unavailable at tick [{self.tick_id}]")
         action_set.actions.extend(contents)
         return message

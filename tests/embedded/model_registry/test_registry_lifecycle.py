@@ -11,6 +11,7 @@ from pathlib import Path
 
 import cogment.api.model_registry_pb2 as registry_api
 import grpc
+import pytest
 
 from tests.embedded.model_registry.registry_helpers import (
     REGISTRY_COMMAND,
@@ -120,12 +121,9 @@ def test_stop_ends_open_version_update_streams(registry_factory: Factory) -> Non
             assert (await updates.read()).version_info.version_number == 1
             code = await asyncio.to_thread(registry_process.stop)
             # UNAVAILABLE is what the SDK's iteration_updates treats as "registry gone", quietly.
-            try:
+            with pytest.raises(grpc.aio.AioRpcError) as raised:  # the stream must not go on
                 await updates.read()
-            except grpc.aio.AioRpcError as error:
-                assert error.code() == grpc.StatusCode.UNAVAILABLE, error
-            else:
-                raise AssertionError("the stream went on after the registry stopped")
+            assert raised.value.code() == grpc.StatusCode.UNAVAILABLE, raised.value
         return code
 
     assert run_async(scenario()) == 0

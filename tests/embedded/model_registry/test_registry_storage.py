@@ -82,7 +82,7 @@ def test_unreadable_metadata_is_an_archive_error_naming_the_file(tmp_path: Path)
     root = tmp_path / "archive"
     run_async(_registry_with_versions(root))
     (root / "m" / "model.json").write_text("{not json")
-    with pytest.raises(ArchiveError, match="model.json"):
+    with pytest.raises(ArchiveError, match=r"model\.json"):
         Archive(root).load()
     (root / "m" / "model.json").write_text(json.dumps({"format": 99, "model_id": "m"}))
     with pytest.raises(ArchiveError, match="format 1"):
@@ -96,7 +96,7 @@ def test_damaged_archived_data_is_refused(tmp_path: Path) -> None:
         registry = await _registry_with_versions(root)
         data_path = root / "m" / "v000000001.data"
         data_path.write_bytes(b"ONE")  # same size, different bytes; v1 is no longer cached
-        with pytest.raises(DamagedArchiveError, match="v000000001.data"):
+        with pytest.raises(DamagedArchiveError, match=r"v000000001\.data"):
             await registry.version_data("m", 1)
         assert await registry.version_data("m", 2) == b"two"
 

@@ -24,7 +24,7 @@ def test_max_steps_tick_arithmetic(orchestrator, app):
     action_events = [e for e in env if e["actions"]]
     assert [e["type"] for e in action_events] == ["ACTIVE"] * n + ["ENDING"]
     assert [e["tick"] for e in action_events] == list(range(n + 1))
-    assert [e["actions"] for e in action_events][0] == [["ACTIVE", 0, "alice:0"]]
+    assert action_events[0]["actions"] == [["ACTIVE", 0, "alice:0"]]
     assert env[-1]["type"] == "FINAL"
 
     alice = events(app, "max-steps", "alice")

@@ -95,9 +95,13 @@ def test_raw_rpcs_metadata_and_status(orchestrator):
             client_actor = orchestrator_pb2_grpc.ClientActorSPStub(channel)
             client_status = await client_actor.Status(common_pb2.StatusRequest(names=["overall_load"]))
             call = client_actor.RunTrial(metadata=(("trial-id", "no-such-trial"),))
-            with pytest.raises(grpc.aio.AioRpcError) as unknown:  # the write may see it first
+
+            async def write_then_read() -> None:  # the write may see the error first
                 await call.write(common_pb2.ActorRunTrialOutput(state=common_pb2.NORMAL))
                 await call.read()
+
+            with pytest.raises(grpc.aio.AioRpcError) as unknown:
+                await write_then_read()
             return no_id.value, status, client_status, unknown.value
     no_id, status, client_status, unknown = control(orchestrator, scenario)
     assert no_id.details() == "TrialLifecycleSP/TerminateTrial failure: [No 'trial-id' key in metadata]"

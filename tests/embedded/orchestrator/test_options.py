@@ -29,7 +29,7 @@ from tests.helpers.services import VENV_BIN, free_port
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_signal_hard_ends_running_trials_and_writes_T(logs, app, sig):
+def test_signal_hard_ends_running_trials_and_writes_the_terminated_status(logs, app, sig):
     orchestrator = start_orchestrator(logs, f"orchestrator-{sig.name}")
     trial_id = f"stopped-by-{sig.name}"
     params = trial_params(app.endpoint, [actor("a", endpoint=app.endpoint, script={"skip": [1]})],
