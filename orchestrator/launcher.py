@@ -30,7 +30,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from collections.abc import Awaitable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -64,7 +64,8 @@ class LaunchStats:
     trials_ended: int = 0
     samples: int = 0                       # sum over ended trials of their ticks (= datalog samples)
     by_mode: Counter = field(default_factory=Counter)
-    trial_s: Counter = field(default_factory=Counter)  # mode[+intern] -> summed start-to-end seconds
+    # mode[+intern] -> summed start-to-end seconds
+    trial_s: defaultdict[str, float] = field(default_factory=lambda: defaultdict(float))
     intern_slots: int = 0                  # ended trials that carried a live intern's slot
     first_intern_episode: int = -1         # the episode of the first trial that carried it
     episodes: int = 0
@@ -129,9 +130,9 @@ class AnnouncementFollower:
         """The first announcement of at least ``episode`` episodes (bounded; errors raise)."""
         async def arrived() -> Announcement:
             async with self._changed:
-                await self._changed.wait_for(lambda: self.latest is not None
-                                             and self.latest.episode >= episode)
-                return self.latest
+                while (latest := self.latest) is None or latest.episode < episode:
+                    await self._changed.wait()
+                return latest
 
         try:
             return await race(arrived(), self.error, timeout_s)
@@ -382,7 +383,7 @@ class Launcher:
 
 def _first_user_error(group: BaseExceptionGroup) -> BaseException:
     """The first :class:`UserError` in ``group`` (the cause the user should read), else the group."""
-    matched, _ = group.split(UserError)
+    matched: BaseException | None = group.split(UserError)[0]
     while matched is not None and isinstance(matched, BaseExceptionGroup):
         matched = matched.exceptions[0]
     return matched if matched is not None else group

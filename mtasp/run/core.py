@@ -230,7 +230,8 @@ class TrainerCore:
         self.stats["episodes"] = episode + 1
         row = self._episode_row(episode + 1, records, losses)
         self.metrics.add("metrics", row)
-        summary = {key: row[key] for key in ("coverage", "goal_validity", "student_success") if key in row}
+        summary: dict[str, float] = {key: row[key] for key in ("coverage", "goal_validity", "student_success")
+                                     if key in row}
         self._ready = (episode + 1, summary)
         await self._commit_ready()
         self._episode_started = time.perf_counter()
