@@ -144,17 +144,17 @@ class Stack:
         mtasp = [sys.executable, "-m", "mtasp", "services"]
         python = [sys.executable, "-m"]
         return {
-            "model_registry": mtasp + ["model_registry", "--port", str(port),
-                                       "--archive_dir", str(self.run_dir / "registry")],
-            "orchestrator": mtasp + ["orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
-                                     "--log_level", "warning"],
-            "environment": python + ["mtasp.app.environment", "--port", str(port),
-                                     "--workers", str(services.environment_workers)],
-            "actors": python + ["mtasp.app.actors", "--port", str(port), "--model-registry", registry,
-                                "--workers", str(services.actor_workers)],
-            "datalog": python + ["mtasp.app.trainer", "--port", str(port), "--run-dir", str(self.run_dir),
-                                 "--run-id", self.run_id, "--model-registry", registry]
-                       + (["--resume"] if self.resume else []),
+            "model_registry": [*mtasp, "model_registry", "--port", str(port),
+                               "--archive_dir", str(self.run_dir / "registry")],
+            "orchestrator": [*mtasp, "orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
+                             "--log_level", "warning"],
+            "environment": [*python, "mtasp.app.environment", "--port", str(port),
+                            "--workers", str(services.environment_workers)],
+            "actors": [*python, "mtasp.app.actors", "--port", str(port), "--model-registry", registry,
+                       "--workers", str(services.actor_workers)],
+            "datalog": [*python, "mtasp.app.trainer", "--port", str(port), "--run-dir", str(self.run_dir),
+                        "--run-id", self.run_id, "--model-registry", registry,
+                        *(["--resume"] if self.resume else [])],
         }[name]
 
     def _spawn(self, name: str, argv: list[str]) -> None:

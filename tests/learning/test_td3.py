@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 
+import pytest
 import torch
 
 from mtasp.config import NetworkConfig, TD3Config
@@ -130,3 +131,17 @@ def test_action_penalty_keeps_the_actor_off_saturation() -> None:
     assert float(final[0.0].min()) > 0.99  # saturated at the bound
     # -sum(a) + w * mean over the d = 2 dimensions of a^2 is smallest at a = d / (2w) = 0.25
     assert torch.allclose(final[4.0], torch.full_like(final[4.0], 0.25), atol=0.03)
+
+
+def test_a_behaviour_cloning_term_needs_its_states_and_mask() -> None:
+    batch = _batch(4)
+    assert batch.behaviour_cloning() is None
+    batch.bc_target = torch.zeros(4, 2)
+    with pytest.raises(ValueError, match="bc_vector and bc_mask"):
+        batch.behaviour_cloning()
+    batch.bc_vector, batch.bc_mask = batch.vector, torch.ones(4)
+    vector, maps, target, mask = batch.behaviour_cloning()
+    assert vector is batch.vector
+    assert maps is None
+    assert target is batch.bc_target
+    assert mask is batch.bc_mask

@@ -8,6 +8,7 @@ from mtasp.tasks.base import (
     CoverageGrid,
     InvalidActionError,
     MapGrid,
+    TaskSpec,
     check_action,
     check_goal,
 )
@@ -55,3 +56,34 @@ def test_map_grid_rows_run_from_top_to_bottom():
     batch = grid.disk(np.array([[-0.75, 0.75], [0.75, -0.75]]))
     assert batch.shape == (2, 4, 4)
     assert batch[1, 3, 3] == 1
+
+
+def test_array_specs_take_dtype_likes_and_broadcast_scalar_bounds():
+    spec = ArraySpec((3,), "float32", low=-1, high=[1, 2, 3])
+    assert spec.dtype == np.dtype(np.float32)
+    np.testing.assert_array_equal(spec.low, np.full(3, -1.0, dtype=np.float32))
+    assert spec.high is not None
+    assert spec.high.dtype == np.float32
+
+
+def _vector_spec(**maps) -> TaskSpec:
+    vector = ArraySpec((2,), np.float32)
+    return TaskSpec("toy", observation=vector, goal=vector, action=vector, **maps)
+
+
+def test_a_task_spec_has_both_map_parts_or_neither():
+    grid = MapGrid(low=(-1.0, -1.0), high=(1.0, 1.0), size=(4, 4), goal_radius=0.3)
+    with pytest.raises(ValueError, match="occupancy_map and map_grid go together"):
+        _vector_spec(occupancy_map=ArraySpec((3, 4, 4), np.uint8))
+    with pytest.raises(ValueError, match="occupancy_map and map_grid go together"):
+        _vector_spec(map_grid=grid)
+    with pytest.raises(ValueError, match=r"does not match map_grid\.size \(4, 4\)"):
+        _vector_spec(occupancy_map=ArraySpec((3, 5, 5), np.uint8), map_grid=grid)
+    maps = _vector_spec(occupancy_map=ArraySpec((3, 4, 4), np.uint8), map_grid=grid)
+    assert maps.map_size() == (4, 4)
+    assert maps.require_map_grid() is grid
+
+
+def test_map_accessors_name_a_vector_task():
+    with pytest.raises(ValueError, match="task 'toy' has no occupancy map"):
+        _vector_spec().map_size()

@@ -103,3 +103,24 @@ def test_an_error_outcome_is_reported(fetch_reach: GoalTask):
     result = record(fetch_reach, [(final, {})]).finish()
     assert result.error == "simulator exploded"
     assert result.samples == 1
+
+
+def test_a_failed_record_names_itself_when_its_outcome_is_required(fetch_reach: GoalTask):
+    outcome = pb.TrialOutcome(complete=False, error="simulator exploded")
+    failed = record(fetch_reach, [(pb.Observation(phase=pb.PHASE_DONE, outcome=outcome), {})]).finish()
+    with pytest.raises(RecordError, match="trial t-1 failed, it has no outcome: simulator exploded"):
+        failed.require_outcome()
+    with pytest.raises(RecordError, match="trial t-1 failed, it has no rollout"):
+        failed.require_rollout()
+
+
+def test_an_incomplete_outcome_without_a_reason_still_fails_with_one(fetch_reach: GoalTask):
+    final = pb.Observation(phase=pb.PHASE_DONE, outcome=pb.TrialOutcome(complete=False))
+    assert record(fetch_reach, [(final, {})]).finish().error == "the trial reported an incomplete outcome"
+
+
+def test_a_completed_record_gives_its_outcome_and_rollout(fetch_reach: GoalTask):
+    samples = trial_samples(fetch_reach, TurnConfig(mode="eval", seed=1, teacher_steps=1, student_steps=3))
+    result = record(fetch_reach, samples, pb.MODE_EVAL).finish()
+    assert result.require_outcome() is result.outcome
+    assert result.require_rollout() is result.rollout

@@ -158,3 +158,11 @@ def test_a_finished_turn_cannot_step_again(fetch_reach: GoalTask):
         machine.step(np.zeros(4, dtype=np.float32))
     with pytest.raises(RuntimeError, match="one turn"):
         machine.start()
+
+
+def test_a_turn_has_no_outcome_before_it_starts(fetch_reach: GoalTask):
+    machine = TurnMachine(fetch_reach, TurnConfig(mode="eval", seed=0, teacher_steps=1, student_steps=1))
+    with pytest.raises(RuntimeError, match="not started"):
+        _ = machine.outcome
+    machine.start()
+    assert machine.outcome.require_goal().shape == fetch_reach.spec.goal.shape
