@@ -59,7 +59,7 @@ class EnvironmentLink:
         """Initialise, then feed everything the environment sends to the trial until EOF."""
         try:
             call = await self._initialise()
-        except Exception as error:  # grpc errors, EOF, protocol errors: all mean "no env"
+        except Exception as error:  # noqa: BLE001 - grpc errors, EOF, protocol errors: all mean "no env"
             if not init_done.done():
                 init_done.set_exception(EnvironmentInitError(str(error)))
             return

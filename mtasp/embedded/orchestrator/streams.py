@@ -79,7 +79,7 @@ class Outbox:
                 await self._write(message)
             except asyncio.CancelledError:
                 raise
-            except Exception as error:  # the peer went away: grpc raises several kinds here
+            except Exception as error:  # noqa: BLE001 - the peer went away: grpc raises several kinds here
                 self.broken = True
                 reason = rpc_reason(error) if isinstance(error, grpc.aio.AioRpcError) else repr(error)
                 log.debug("stream %s: write failed: %s", self.name, reason)

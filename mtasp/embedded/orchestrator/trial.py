@@ -130,7 +130,7 @@ class Trial:
         timeout = actor.params.initial_connection_timeout or None
         try:
             await asyncio.wait_for(asyncio.shield(actor.init_done), timeout)
-        except Exception as error:  # ActorInitError or TimeoutError
+        except Exception as error:  # noqa: BLE001 - ActorInitError or TimeoutError
             log.info("actor [%s] init: %r", actor.name, error)
             return False
         return True
