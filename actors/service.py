@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+from typing import Any
 
 import cogment
 import numpy as np
@@ -31,7 +32,7 @@ ROLES = ("teacher", "student", "intern")
 class ActorService:
     """One implementation per role, sharing the policy store and the inference threads."""
 
-    def __init__(self, registry, workers: int, wait_timeout_s: float) -> None:
+    def __init__(self, registry: Any, workers: int, wait_timeout_s: float) -> None:
         self.offload = Offload(workers, "actor-infer")
         self.policies = PolicyStore(registry, self.offload, wait_timeout_s)
         self.actions_taken = 0

@@ -14,6 +14,7 @@ import fcntl
 import os
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import cogment
@@ -23,8 +24,8 @@ from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.run.core import TrainerCore
 from mtasp.sdk.context import check_reachable, configure_logging, make_context, serve_registered
-from mtasp.sdk.model_sync import already_published, publish_weights
-from mtasp.trial.reports import publish_report
+from mtasp.sdk.model_sync import Announcement, already_published, publish_weights
+from mtasp.trial.reports import TrialReport, publish_report
 
 from .service import TrainerService
 
@@ -57,7 +58,7 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
 
     check_again = args.resume  # the checkpoint's weights may be in the registry already
 
-    async def publish(weights, announcement) -> None:
+    async def publish(weights: Mapping[str, bytes], announcement: Announcement) -> None:
         nonlocal check_again
         if check_again:
             check_again = False
@@ -66,7 +67,7 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
         await publish_weights(registry, args.run_id, weights, announcement,
                               store=config.checkpoint.store_versions)
 
-    async def report(trial_report) -> None:
+    async def report(trial_report: TrialReport) -> None:
         await publish_report(registry, args.run_id, trial_report)
 
     core = TrainerCore(config, args.run_dir, publish, report=report, resume=args.resume)

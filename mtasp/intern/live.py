@@ -296,7 +296,7 @@ class LiveIntern:
 
     # ------------------------------------------------------------------ finding and joining trials
 
-    async def _watch(self, context: cogment.Context, controller) -> None:
+    async def _watch(self, context: cogment.Context, controller: cogment.Controller) -> None:
         endpoint = cogment.Endpoint(self.run.orchestrator)
         try:
             async for info in controller.watch_trials(trial_state_filters=[cogment.TrialState.PENDING],

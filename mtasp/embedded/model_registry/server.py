@@ -16,7 +16,7 @@ import signal
 from collections.abc import AsyncIterator, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import cogment.api.common_pb2 as common_api
 import cogment.api.model_registry_pb2 as registry_api
@@ -153,7 +153,7 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
                   info.version_number, info.model_id, info.data_size, info.archived)
         return registry_api.CreateVersionReply(version_info=_version_info_pb(info))
 
-    async def _receive_version(self, request_iterator) -> _ReceivedVersion:
+    async def _receive_version(self, request_iterator: AsyncIterator[Any]) -> _ReceivedVersion:
         """Read a header then body chunks, checking them against the announced size and hash."""
         header = None
         chunks: list[bytes] = []

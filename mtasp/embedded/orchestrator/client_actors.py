@@ -34,7 +34,7 @@ class ClientActorServicer(orchestrator_pb2_grpc.ClientActorSPServicer):
         await slot.serve(context)
 
     @staticmethod
-    async def _read_init(context) -> common_pb2.ActorInitialOutput | None:
+    async def _read_init(context: grpc.aio.ServicerContext) -> common_pb2.ActorInitialOutput | None:
         while True:
             data = await context.read()
             if data is grpc.aio.EOF or data.state == common_pb2.END:

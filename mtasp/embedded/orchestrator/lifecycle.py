@@ -61,5 +61,6 @@ class TrialLifecycleServicer(orchestrator_pb2_grpc.TrialLifecycleSPServicer):
     async def Version(self, request, context):  # noqa: N802
         return version_info()
 
-    async def Status(self, request: common_pb2.StatusRequest, context):  # noqa: N802
+    async def Status(self, request: common_pb2.StatusRequest,  # noqa: N802
+                     context: grpc.aio.ServicerContext) -> common_pb2.StatusReply:
         return status_reply(request)

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import grpc
-from cogment.api import orchestrator_pb2_grpc
+from cogment.api import common_pb2, orchestrator_pb2_grpc
 
 from mtasp.embedded.orchestrator.client_actors import ClientActorServicer
 from mtasp.embedded.orchestrator.lifecycle import TrialLifecycleServicer
@@ -109,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-async def _serve(args: argparse.Namespace, default_params, hooks: list[str], status: StatusFile) -> None:
+async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParams, hooks: list[str],
+                 status: StatusFile) -> None:
     metrics = Metrics()
     try:
         orchestrator = Orchestrator(default_params, hooks, args.gc_frequency, metrics)

@@ -12,7 +12,8 @@ import asyncio
 import logging
 import time
 from collections import deque
-from typing import TYPE_CHECKING
+from collections.abc import Coroutine
+from typing import TYPE_CHECKING, Any
 
 from cogment.api import common_pb2, environment_pb2, orchestrator_pb2
 
@@ -475,7 +476,7 @@ class Trial:
             timer.cancel()
         self._timers.clear()
 
-    def _spawn(self, coroutine, name: str) -> None:
+    def _spawn(self, coroutine: Coroutine[Any, Any, None], name: str) -> None:
         task = asyncio.get_running_loop().create_task(coroutine, name=f"trial {self.id} {name}")
         self._tasks.add(task)
         task.add_done_callback(self._task_done)
