@@ -34,6 +34,7 @@ from collections import Counter, defaultdict
 from collections.abc import Awaitable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import ModuleType
 from typing import Any, TypeVar
 
 import cogment
@@ -394,7 +395,7 @@ def _postfix(summary: dict[str, float]) -> dict[str, str]:
     return {short: f"{summary[key]:.2f}" for key, short in names.items() if key in summary}
 
 
-def _cog_settings():
+def _cog_settings() -> ModuleType:
     from mtasp.spec import cog_settings
 
     return cog_settings

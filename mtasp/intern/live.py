@@ -36,6 +36,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 
 import cogment
 import grpc
@@ -401,7 +402,7 @@ def _student_evals(run_dir: Path) -> list[dict[str, str]]:
     return [row for row in read_table(run_dir, "eval") if row.get("success_rate", "") != ""]
 
 
-def _cog_settings():
+def _cog_settings() -> ModuleType:
     from mtasp.spec import cog_settings
 
     return cog_settings

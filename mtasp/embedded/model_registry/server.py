@@ -113,18 +113,21 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
         self._registry = registry
         self._chunk_size = sent_version_chunk_size
 
-    async def CreateOrUpdateModel(self, request, context):  # noqa: N802 (gRPC's name)
+    async def CreateOrUpdateModel(self, request: registry_api.CreateOrUpdateModelRequest,  # noqa: N802
+                                  context: grpc.aio.ServicerContext) -> registry_api.CreateOrUpdateModelReply:
         async with _status_on_error(context):
             info = ModelInfo(request.model_info.model_id, dict(request.model_info.user_data))
             await self._registry.create_or_update_model(info)
         return registry_api.CreateOrUpdateModelReply()
 
-    async def DeleteModel(self, request, context):  # noqa: N802 (gRPC's name)
+    async def DeleteModel(self, request: registry_api.DeleteModelRequest,  # noqa: N802 (gRPC's name)
+                          context: grpc.aio.ServicerContext) -> registry_api.DeleteModelReply:
         async with _status_on_error(context):
             await self._registry.delete_model(request.model_id)
         return registry_api.DeleteModelReply()
 
-    async def RetrieveModels(self, request, context):  # noqa: N802 (gRPC's name)
+    async def RetrieveModels(self, request: registry_api.RetrieveModelsRequest,  # noqa: N802 (gRPC's name)
+                             context: grpc.aio.ServicerContext) -> registry_api.RetrieveModelsReply:
         async with _status_on_error(context):
             offset = _parse_handle(request.model_handle, "model_handle")
             if request.model_ids:
@@ -137,7 +140,8 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
             next_model_handle=str(offset + len(infos)),
         )
 
-    async def CreateVersion(self, request_iterator, context):  # noqa: N802 (gRPC's name)
+    async def CreateVersion(self, request_iterator: AsyncIterator[registry_api.CreateVersionRequestChunk],  # noqa: N802
+                            context: grpc.aio.ServicerContext) -> registry_api.CreateVersionReply:
         async with _status_on_error(context):
             received = await self._receive_version(request_iterator)
             header = received.header
@@ -187,7 +191,9 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
                                       f" announced {header.data_hash!r}")
         return _ReceivedVersion(header, b"".join(chunks), data_hash)
 
-    async def RetrieveVersionInfos(self, request, context):  # noqa: N802 (gRPC's name)
+    async def RetrieveVersionInfos(  # noqa: N802 (gRPC's name)
+            self, request: registry_api.RetrieveVersionInfosRequest, context: grpc.aio.ServicerContext,
+    ) -> registry_api.RetrieveVersionInfosReply:
         async with _status_on_error(context):
             start = _parse_handle(request.version_handle, "version_handle")
             if request.version_numbers:
@@ -204,13 +210,17 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
             next_version_handle=str(next_handle),
         )
 
-    async def RetrieveVersionData(self, request, context):  # noqa: N802 (gRPC's name)
+    async def RetrieveVersionData(  # noqa: N802 (gRPC's name)
+            self, request: registry_api.RetrieveVersionDataRequest, context: grpc.aio.ServicerContext,
+    ) -> AsyncIterator[registry_api.RetrieveVersionDataReplyChunk]:
         async with _status_on_error(context):
             data = await self._registry.version_data(request.model_id, request.version_number)
         for chunk in _chunks(data, self._chunk_size):
             yield registry_api.RetrieveVersionDataReplyChunk(data_chunk=chunk)
 
-    async def VersionUpdate(self, request, context):  # noqa: N802 (gRPC's name)
+    async def VersionUpdate(  # noqa: N802 (gRPC's name)
+            self, request: registry_api.VersionUpdateRequest, context: grpc.aio.ServicerContext,
+    ) -> AsyncIterator[registry_api.VersionUpdateReply]:
         try:
             # The official registry answers INVALID_ARGUMENT, not NOT_FOUND, for an unknown model.
             self._registry.get_model(request.model_id)
@@ -220,12 +230,14 @@ class ModelRegistryServicer(registry_grpc.ModelRegistrySPServicer):
             async for info in self._registry.watch_latest(request.model_id):
                 yield registry_api.VersionUpdateReply(version_info=_version_info_pb(info))
 
-    async def Version(self, request, context):  # noqa: N802 (gRPC's name)
+    async def Version(self, request: common_api.VersionRequest,  # noqa: N802 (gRPC's name)
+                      context: grpc.aio.ServicerContext) -> common_api.VersionInfo:
         return common_api.VersionInfo(versions=[
             common_api.VersionInfo.Version(name="mtasp-model-registry", version=mtasp.__version__),
         ])
 
-    async def Status(self, request, context):  # noqa: N802 (gRPC's name)
+    async def Status(self, request: common_api.StatusRequest,  # noqa: N802 (gRPC's name)
+                     context: grpc.aio.ServicerContext) -> common_api.StatusReply:
         reply = common_api.StatusReply()
         for name in request.names:
             if name in ("overall_load", "*"):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from collections.abc import AsyncIterator
 
 import grpc
 from cogment.api import common_pb2, orchestrator_pb2_grpc
@@ -17,7 +18,8 @@ class ClientActorServicer(orchestrator_pb2_grpc.ClientActorSPServicer):
     def __init__(self, orchestrator: Orchestrator) -> None:
         self._orchestrator = orchestrator
 
-    async def RunTrial(self, request_iterator, context):  # noqa: N802 (gRPC's name)
+    async def RunTrial(self, request_iterator: AsyncIterator[common_pb2.ActorRunTrialOutput],  # noqa: N802
+                       context: grpc.aio.ServicerContext) -> None:
         try:
             trial_ids = metadata_values(context, "trial-id")
             if len(trial_ids) != 1:
@@ -47,8 +49,10 @@ class ClientActorServicer(orchestrator_pb2_grpc.ClientActorSPServicer):
                 raise ValueError(f"Init data failure [Data [{data.WhichOneof('data')}] received "
                                  f"before init data]")
 
-    async def Version(self, request, context):  # noqa: N802
+    async def Version(self, request: common_pb2.VersionRequest,  # noqa: N802 (gRPC's name)
+                      context: grpc.aio.ServicerContext) -> common_pb2.VersionInfo:
         return version_info()
 
-    async def Status(self, request, context):  # noqa: N802
+    async def Status(self, request: common_pb2.StatusRequest,  # noqa: N802 (gRPC's name)
+                     context: grpc.aio.ServicerContext) -> common_pb2.StatusReply:
         return status_reply(request)

@@ -18,14 +18,16 @@ class TrialLifecycleServicer(orchestrator_pb2_grpc.TrialLifecycleSPServicer):
     def __init__(self, orchestrator: Orchestrator) -> None:
         self._orchestrator = orchestrator
 
-    async def StartTrial(self, request, context):  # noqa: N802 (gRPC's name)
+    async def StartTrial(self, request: orchestrator_pb2.TrialStartRequest,  # noqa: N802 (gRPC's name)
+                         context: grpc.aio.ServicerContext) -> orchestrator_pb2.TrialStartReply:
         try:
             trial_id = await self._orchestrator.start_trial(request, request.user_id)
         except StartTrialError as error:
             await context.abort(grpc.StatusCode.UNKNOWN, f"TrialLifecycleSP/StartTrial failure: [{error}]")
         return orchestrator_pb2.TrialStartReply(trial_id=trial_id)
 
-    async def TerminateTrial(self, request, context):  # noqa: N802
+    async def TerminateTrial(self, request: orchestrator_pb2.TerminateTrialRequest,  # noqa: N802
+                             context: grpc.aio.ServicerContext) -> orchestrator_pb2.TerminateTrialReply:
         trial_ids = metadata_values(context, "trial-id")
         if not trial_ids:
             await context.abort(grpc.StatusCode.UNKNOWN,
@@ -40,7 +42,8 @@ class TrialLifecycleServicer(orchestrator_pb2_grpc.TrialLifecycleSPServicer):
                 trial.request_end()
         return orchestrator_pb2.TerminateTrialReply()
 
-    async def GetTrialInfo(self, request, context):  # noqa: N802
+    async def GetTrialInfo(self, request: orchestrator_pb2.TrialInfoRequest,  # noqa: N802 (gRPC's name)
+                           context: grpc.aio.ServicerContext) -> orchestrator_pb2.TrialInfoReply:
         trials = self._orchestrator.trials
         trial_ids = metadata_values(context, "trial-id")
         selected = [trials[i] for i in trial_ids if i in trials] if trial_ids else list(trials.values())
@@ -49,7 +52,8 @@ class TrialLifecycleServicer(orchestrator_pb2_grpc.TrialLifecycleSPServicer):
             trial.fill_info(reply.trial.add(), request.get_latest_observation, request.get_actor_list)
         return reply
 
-    async def WatchTrials(self, request, context):  # noqa: N802
+    async def WatchTrials(self, request: orchestrator_pb2.TrialListRequest,  # noqa: N802 (gRPC's name)
+                          context: grpc.aio.ServicerContext) -> None:
         orchestrator = self._orchestrator
         watcher = orchestrator.watchers_add(request)
         try:
@@ -58,7 +62,8 @@ class TrialLifecycleServicer(orchestrator_pb2_grpc.TrialLifecycleSPServicer):
         finally:
             orchestrator.watchers.remove(watcher)
 
-    async def Version(self, request, context):  # noqa: N802
+    async def Version(self, request: common_pb2.VersionRequest,  # noqa: N802 (gRPC's name)
+                      context: grpc.aio.ServicerContext) -> common_pb2.VersionInfo:
         return version_info()
 
     async def Status(self, request: common_pb2.StatusRequest,  # noqa: N802
