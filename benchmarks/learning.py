@@ -7,7 +7,8 @@ evaluation episodes). Outputs, under ``--out``:
 
 * ``curves.csv``: one row per evaluation per run;
 * ``curves.png``: success against student steps and against wall time (mean, min-max over seeds);
-* ``runs/<config>-seed<k>/``: each run's config.yaml, metrics.csv/jsonl, checkpoint/.
+* ``runs/<config>-seed<k>/``: each run's folder (config.yaml, eval.csv, metrics.csv, goals.jsonl,
+  checkpoint/).
 
     .venv/bin/python benchmarks/learning.py --json learning.json [--seeds 3] [--jobs 2] [--set KEY=VALUE]
 
@@ -58,7 +59,7 @@ def run_one(label: str, seed: int, args: argparse.Namespace) -> list[dict]:
     return [{"config": label, "seed": seed, **{k: row[k] for k in COLUMNS}} for row in rows]
 
 
-COLUMNS = ("episode", "student_env_steps", "teacher_env_steps", "wall_time_s", "success_rate",
+COLUMNS = ("episode", "student_env_steps", "teacher_env_steps", "wall_s", "success_rate",
            "train_success_rate", "goal_coverage", "invalid_goal_fraction")
 
 
@@ -83,7 +84,7 @@ def summarise(rows: list[dict], seeds: list[int]) -> dict:
             "seeds_reaching_90pct": sum(r is not None for r in reached),
             "student_steps_final": [run[-1]["student_env_steps"] for run in runs],
             "teacher_steps_final": [run[-1]["teacher_env_steps"] for run in runs],
-            "wall_time_s_per_seed": [round(run[-1]["wall_time_s"], 1) for run in runs],
+            "wall_s_per_seed": [round(run[-1]["wall_s"], 1) for run in runs],
         }
     return summary
 
@@ -97,7 +98,7 @@ def plot(rows: list[dict], seeds: list[int], path: Path, budget: int) -> None:
     figure, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     for label in CONFIGS:
         runs = [[r for r in rows if r["config"] == label and r["seed"] == s] for s in seeds]
-        for axis, key in zip(axes, ("student_env_steps", "wall_time_s"), strict=True):
+        for axis, key in zip(axes, ("student_env_steps", "wall_s"), strict=True):
             grid = np.linspace(0, max(run[-1][key] for run in runs), 60)
             curves = np.array([np.interp(grid, [r[key] for r in run], [r["success_rate"] for r in run])
                                for run in runs])
@@ -151,7 +152,7 @@ def main() -> int:
     for label, s in summary.items():
         reached, teacher = str(s["student_steps_to_90pct_per_seed"]), int(np.mean(s["teacher_steps_final"]))
         print(f"{label:15s} {s['final_success_mean']:14.2f} {s['seeds_reaching_90pct']:>10d}/{len(seeds)} "
-              f"{reached:>26s} {teacher:14d} {np.mean(s['wall_time_s_per_seed']):8.0f}")
+              f"{reached:>26s} {teacher:14d} {np.mean(s['wall_s_per_seed']):8.0f}")
     for name, figure in ANCHORS.items():
         print(f"anchor  {name}: {figure}")
     if args.json:

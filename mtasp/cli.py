@@ -19,7 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("mtasp.commands.train", "train MT-ASP on the Cogment stack (embedded by default)"),
     "eval": ("mtasp.commands.evaluate", "success rate on random goals of a run's saved weights"),
     "plot": ("mtasp.commands.plot", "draw a run's success and coverage plot (plot.png)"),
-    "local": ("mtasp.learning.loop", "run Algorithm 1 (or a baseline) in one process, without Cogment"),
+    "local": ("mtasp.commands.local", "run Algorithm 1 (or a baseline) in one process, without Cogment"),
+    "experiment": ("mtasp.commands.experiment", "run a grid of configs x seeds (resumable) and report it"),
     "intern": ("mtasp.commands.intern", "attach a live intern (a client actor) to a running training run"),
 }
 

@@ -137,6 +137,10 @@ class CurriculumConfig(ConfigBase):
     """Evaluate the student (and intern) on random goals every this many episodes."""
     eval_episodes: int = 20
     """Random-goal evaluation episodes per evaluation; success rate = successes / this."""
+    eval_seed: int | None = None
+    """The seed of the evaluation start states and goals, in a seed namespace of its own that no
+    training stream draws from: runs that differ in ``seed`` (or anything else) but share it are
+    evaluated on the very same goals (paired comparisons). None: derived from ``seed``."""
     alpha: float = 1.0
     """Teacher reward magnitude: -alpha when the student reaches a valid goal, +alpha when not."""
     beta: float | None = None
@@ -173,6 +177,8 @@ class CurriculumConfig(ConfigBase):
         for name in ("student_updates_per_episode", "teacher_updates_per_goal", "student_step_budget"):
             if getattr(self, name) < 0:
                 self.fail(name, f"must be >= 0, got {getattr(self, name)}")
+        if self.eval_seed is not None and self.eval_seed < 0:
+            self.fail("eval_seed", f"must be >= 0 (or null), got {self.eval_seed}")
         if self.alpha <= 0.0:
             self.fail("alpha", f"must be > 0, got {self.alpha}")
         if self.beta is not None and self.beta <= 0.0:

@@ -15,15 +15,18 @@ objects, and returns the :class:`~mtasp.trial.rollout.Rollout` the learner consu
 
 Baselines (:func:`baseline_config`): ``single_teacher`` (ASP: N = 1, m = N*m) and
 ``no_curriculum`` (the student attempts random goals; no teacher plays). Each keeps the
-number of goals per episode, so curves compare at equal budgets.
+number of goals per episode, so curves compare at equal budgets. A config with
+``replay.goals`` (an offline intern, :mod:`mtasp.intern.offline`) replays a recorded goal
+dataset instead: episode ``e`` attempts the valid goals of the ``e``-th recorded episode.
+
+Given a run folder, the loop writes what ``mtasp train`` writes (:mod:`mtasp.run.local`), and
+can resume a killed run from its checkpoint. Every evaluation row carries the budget axes
+(:func:`mtasp.run.metrics.budget_axes`).
 """
 
 from __future__ import annotations
 
-import argparse
-import csv
 import dataclasses
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,12 +34,13 @@ from pathlib import Path
 import numpy as np
 
 from mtasp.config.algorithm import CurriculumConfig, MTASPConfig
-from mtasp.config.base import load_config, save_config
 from mtasp.learning.learner import MTASPLearner, teacher_name
 from mtasp.learning.maps import pack_map
 from mtasp.learning.policy import Policy
 from mtasp.learning.rewards import RewardTable
-from mtasp.tasks.base import GoalTask, TaskObservation
+from mtasp.run.local import LocalRunFolder, LoopState
+from mtasp.run.metrics import budget_axes
+from mtasp.tasks.base import GoalTask, StartState, TaskObservation
 from mtasp.trial.plan import evaluation_seeds
 from mtasp.trial.rollout import Phase, Rollout
 from mtasp.trial.turn import Role, TurnConfig, TurnMachine, TurnOutcome
@@ -106,8 +110,10 @@ def run_turn(task: GoalTask, turn: TurnConfig, policies: dict[str, Policy], expl
 def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_policy: Policy,
                     curriculum: CurriculumConfig, *, seed: int, rng: np.random.Generator,
                     explore_sigma: float, intern_policy: Policy | None = None,
-                    teacher_index: int = 0, episode: int = 0) -> Rollout:
-    """One training turn. Without a teacher, the student attempts a random goal (no curriculum)."""
+                    teacher_index: int = 0, episode: int = 0,
+                    replay: tuple[StartState, np.ndarray] | None = None) -> Rollout:
+    """One training turn. Without a teacher, the student attempts a random goal (no curriculum),
+    or the recorded ``replay`` = (s0, goal)."""
     policies = {"student": student_policy}
     learners: tuple[Role, ...] = ("student", "intern") if intern_policy is not None else ("student",)
     if intern_policy is not None:
@@ -119,9 +125,9 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
         turn = TurnConfig("train", seed, *steps, learners=learners, rewards=rewards,
                           teacher_index=teacher_index)
     else:
-        start = task.reset(seed)
+        start, goal = replay if replay is not None else (task.reset(seed), task.sample_random_goal(rng))
         turn = TurnConfig("replay", seed, *steps, learners=learners, rewards=rewards,
-                          replay_start_state=start, replay_goal=task.sample_random_goal(rng))
+                          replay_start_state=start, replay_goal=goal)
         teacher_index = -1
     outcome, phases = run_turn(task, turn, policies, explore_sigma, rng)
     return Rollout(
@@ -189,26 +195,30 @@ class _Actors:
 
 
 def _play_episode(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int,
-                  rng: np.random.Generator, goals: list[np.ndarray]) -> None:
+                  rng: np.random.Generator, goals: list[np.ndarray],
+                  replay: list[list] | None = None) -> list[Rollout]:
+    """The episode's rollouts, observed by the learner; ``replay``: the recorded episodes' goals."""
     c, p = config.curriculum, actors.policies
-    for i in range(c.n_teachers * c.goals_per_teacher):
+    recorded = replay[episode] if replay is not None else None
+    rollouts = []
+    for i in range(len(recorded) if recorded is not None else c.n_teachers * c.goals_per_teacher):
         k = i // c.goals_per_teacher
         teacher = p[teacher_name(k)] if c.mode == "teachers" else None
+        turn = (recorded[i].start_state, recorded[i].goal) if recorded is not None else None
         rollout = collect_rollout(task, teacher, p["student"], c, seed=int(rng.integers(2**31)), rng=rng,
                                   explore_sigma=config.td3.exploration_sigma, intern_policy=p.get("intern"),
-                                  teacher_index=k, episode=episode)
+                                  teacher_index=k, episode=episode, replay=turn)
         actors.learner.observe(rollout)
+        rollouts.append(rollout)
         if rollout.goal_valid:
             goals.append(rollout.goal)
+    return rollouts
 
 
 def _evaluation_row(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int, start: float,
                     goals: list[np.ndarray], eval_seeds: np.ndarray, last: dict[str, float]) -> dict:
     c, counters = config.curriculum, actors.learner.counters
-    row = {"episode": episode, "wall_time_s": time.perf_counter() - start,
-           "student_env_steps": counters["student_env_steps"],
-           "teacher_env_steps": counters["teacher_env_steps"],
-           "intern_env_steps": counters["intern_env_steps"],
+    row = {"episode": episode, **budget_axes(counters), "wall_s": time.perf_counter() - start,
            "success_rate": evaluate(task, actors.policies["student"], c.eval_episodes, c.student_steps,
                                     eval_seeds),
            "goal_coverage": task.coverage_grid.coverage(np.asarray(goals)) if goals else 0.0,
@@ -222,84 +232,72 @@ def _evaluation_row(task: GoalTask, actors: _Actors, config: MTASPConfig, episod
 
 
 def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir: str | Path | None = None,
-                   log: bool = False) -> RunResult:
+                   log: bool = False, resume: bool = False, tensorboard: bool = True) -> RunResult:
     """Run Algorithm 1 (or a baseline, per ``config.curriculum.mode``); evaluate every k episodes.
 
-    With ``out_dir``, the config is written first (``config.yaml``), the metrics after each
-    evaluation (``metrics.csv``), and every agent's weights at the end (``checkpoint/``).
+    With ``out_dir``, the run folder of ``mtasp train`` is written as the run goes
+    (:mod:`mtasp.run.local`); with ``resume`` too, a killed run goes on from its checkpoint.
     """
     from mtasp.tasks.catalog import make_task
 
     task = make_task(config.task) if task is None else task
     if task.spec.name != config.task:
         raise ValueError(f"task: the config names '{config.task}' but the task given is '{task.spec.name}'")
-    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
-    actors = _Actors(learner)
+    # The learner takes the algorithm alone, as the trainer's does (a RunConfig also has services).
+    algorithm = config.algorithm() if hasattr(config, "algorithm") else config
+    learner = MTASPLearner(task.spec, algorithm, success_fn=task.is_success)
     play_seeds, _ = np.random.SeedSequence(config.seed).spawn(2)
     rng = np.random.default_rng(play_seeds)
     # The same evaluation goals and start states at every evaluation (and in the distributed
     # run), so curves are comparable.
     eval_seeds = evaluation_seeds(config)
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        save_config(config, out / "config.yaml")
+    folder = LocalRunFolder(out_dir, config, task, resume, tensorboard) if out_dir is not None else None
+    state = folder.start(learner) if folder is not None else LoopState()
+    if state.rng_state:
+        rng.bit_generator.state = state.rng_state
+    actors, replay = _Actors(learner), _replay_episodes(config)
     rows: list[dict] = []
-    goals: list[np.ndarray] = []
-    start = time.perf_counter()
-    last: dict[str, float] = {}
+    goals: list[np.ndarray] = list(state.goals)
+    episode = state.episode
+    start = time.perf_counter() - state.wall_s
+    last: dict[str, float] = state.losses
     c = config.curriculum
-    for episode in range(c.episodes + 1):
-        spent = 0 < c.student_step_budget <= learner.counters["student_env_steps"]
-        if episode % c.eval_every == 0 or episode == c.episodes or spent:
-            rows.append(_evaluation_row(task, actors, config, episode, start, goals, eval_seeds, last))
-            _report(rows[-1], out, log)
-        if episode == c.episodes or spent:
-            break
-        _play_episode(task, actors, config, episode, rng, goals)
-        last = learner.update()
-        actors.sync()
-    if out is not None:
-        learner.save(out / "checkpoint")
+    try:
+        for episode in range(state.episode, c.episodes + 1):
+            spent = 0 < c.student_step_budget <= learner.counters["student_env_steps"]
+            if episode % c.eval_every == 0 or episode == c.episodes or spent:
+                rows.append(_evaluation_row(task, actors, config, episode, start, goals, eval_seeds, last))
+                _report(rows[-1], folder, log)
+            if episode == c.episodes or spent:
+                break
+            rollouts = _play_episode(task, actors, config, episode, rng, goals, replay)
+            last = learner.update()
+            actors.sync()
+            if folder is not None:
+                folder.episode_done(episode + 1, rollouts, last, learner, rng, time.perf_counter() - start)
+    except BaseException:
+        if folder is not None:
+            folder.close()  # the last checkpoint stands; a resume goes on from it
+        raise
+    if folder is not None:
+        folder.close(learner, episode, rng, time.perf_counter() - start)
     return RunResult(config, rows, learner)
 
 
-def _report(row: dict, out: Path | None, log: bool) -> None:
+def _replay_episodes(config: MTASPConfig) -> list[list] | None:
+    """The recorded goals an offline run replays (``replay.goals`` of a RunConfig), or None."""
+    replay = getattr(config, "replay", None)
+    if replay is None or not replay.goals:
+        return None
+    from mtasp.intern.offline import load_replay
+
+    return load_replay(config)
+
+
+def _report(row: dict, folder: LocalRunFolder | None, log: bool) -> None:
     if log:
         print(f"episode {row['episode']:5d}  student steps {row['student_env_steps']:7d}  "
               f"success {row['success_rate']:.2f}  train success {row['train_success_rate']:.2f}  "
-              f"invalid goals {row['invalid_goal_fraction']:.2f}  ({row['wall_time_s']:.0f} s)", flush=True)
-    if out is not None:
-        # metrics.jsonl has every column (losses appear after the first update); the CSV the
-        # columns of the first row, which every row has.
-        with (out / "metrics.jsonl").open("a") as handle:
-            handle.write(json.dumps(row) + "\n")
-        write_rows(out / "metrics.csv", [row], append=True)
-
-
-def write_rows(path: Path, rows: list[dict], append: bool = False) -> None:
-    """Append (or write) metric rows to a CSV file, with a header when it is new."""
-    new = not (append and path.exists())
-    with path.open("w" if new else "a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]), extrasaction="ignore")
-        if new:
-            writer.writeheader()
-        writer.writerows(rows)
-
-
-# --------------------------------------------------------------------------- command line
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", help="YAML/JSON config file (defaults: mtasp.config.MTASPConfig)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a config field, e.g. --set curriculum.n_teachers=4 (repeatable)")
-    parser.add_argument("--baseline", choices=BASELINES, default="mtasp",
-                        help="run a baseline at the same goals-per-episode budget")
-    parser.add_argument("--out", required=True, help="run folder: config.yaml, metrics.csv, checkpoint/")
-
-
-def run(args: argparse.Namespace) -> int:
-    config = baseline_config(load_config(MTASPConfig, args.config, args.set), args.baseline)
-    run_algorithm1(config, out_dir=args.out, log=True)
-    return 0
+              f"invalid goals {row['invalid_goal_fraction']:.2f}  ({row['wall_s']:.0f} s)", flush=True)
+    if folder is not None:
+        folder.evaluation(row)

@@ -82,3 +82,20 @@ class Policy:
                              f"not a {self.role} policy")
         weights.from_bytes({"policy": self.net}, data, f"{self.role} policy")
         self.version = int(meta.get("version", 0))
+
+
+class RandomPolicy:
+    """Uniformly random actions within the task's bounds: the floor every learned policy must beat.
+
+    It acts like a :class:`Policy` (same ``act`` signature, ``version`` 0) and ignores the
+    observation and the exploration noise; its randomness is the ``rng`` it is handed.
+    """
+
+    version = 0
+
+    def __init__(self, spec: TaskSpec) -> None:
+        self.spec = spec
+
+    def act(self, obs: TaskObservation, explore_sigma: float, rng: np.random.Generator) -> np.ndarray:
+        action = self.spec.action
+        return rng.uniform(action.low, action.high).astype(action.dtype)

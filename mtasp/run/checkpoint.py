@@ -73,6 +73,7 @@ class TrainerState:
     errors: list[str] = field(default_factory=list)
     last_eval: dict[str, float] = field(default_factory=dict)
     action_versions: dict[str, int] = field(default_factory=dict)
+    loop_rng: dict[str, Any] = field(default_factory=dict)  # mtasp local: the loop's goal/seed generator
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,10 @@ Two tables, both indexed by ``episode`` = the number of episodes trained so far:
 Each table is rewritten atomically after every row (a reader never sees half a file; the
 header is the union of every row's keys, so a loss that first appears late still gets a
 column). TensorBoard gets ``TABLE/KEY`` scalars under ``tensorboard/``.
+
+Every evaluation row carries the run's budget so far on every axis (:func:`budget_axes`):
+curves of different configs compare at equal episodes, goals, environment steps, updates
+or wall time, whichever the reader picks.
 """
 
 from __future__ import annotations
@@ -22,6 +26,26 @@ from pathlib import Path
 from mtasp.atomic import atomic_write
 
 TABLES = ("metrics", "eval")
+# The budget axes of an evaluation row; ``env_steps`` is teacher plus student steps (what a
+# robot would pay for the curriculum; the intern's, when it trains alongside, are apart).
+BUDGET_AXES = ("episode", "goals_proposed", "student_env_steps", "teacher_env_steps", "intern_env_steps",
+               "env_steps", "student_updates", "teacher_updates", "intern_updates", "wall_s")
+
+
+def budget_axes(counters: Mapping[str, int]) -> dict[str, int]:
+    """The budget spent so far, from an :class:`~mtasp.learning.learner.MTASPLearner`'s counters.
+
+    ``goals_proposed``: every goal handed to the student (a teacher's, valid or not, or a
+    random one without curriculum); updates are summed over the teachers. Episode and wall
+    time are the caller's.
+    """
+    teacher_updates = sum(count for key, count in counters.items()
+                          if key.startswith("teacher/") and key.endswith("_updates"))
+    student, teacher = int(counters.get("student_env_steps", 0)), int(counters.get("teacher_env_steps", 0))
+    return {"goals_proposed": int(counters.get("rollouts", 0)), "student_env_steps": student,
+            "teacher_env_steps": teacher, "intern_env_steps": int(counters.get("intern_env_steps", 0)),
+            "env_steps": student + teacher, "student_updates": int(counters.get("student_updates", 0)),
+            "teacher_updates": int(teacher_updates), "intern_updates": int(counters.get("intern_updates", 0))}
 
 
 class MetricsLog:

@@ -21,6 +21,9 @@ from mtasp.tasks.base import StartState
 from mtasp.trial.turn import Mode
 
 _STREAMS = {"train": 1, "actor": 2}
+# The first entropy word of the evaluation goals' seed sequence with ``curriculum.eval_seed``
+# ("eval" in ASCII): a namespace apart from every training seed path.
+EVALUATION_NAMESPACE = 0x6576616C
 
 
 @dataclass(frozen=True)
@@ -50,9 +53,18 @@ def derive_seed(*path: int) -> int:
 
 
 def evaluation_seeds(config: MTASPConfig) -> np.ndarray:
-    """The evaluation start-state/goal seeds, the same set every round; ``run_algorithm1`` uses them too."""
-    _, eval_stream = np.random.SeedSequence(config.seed).spawn(2)
-    return np.random.default_rng(eval_stream).integers(2**31, size=config.curriculum.eval_episodes)
+    """The evaluation start-state/goal seeds, the same set every round; ``run_algorithm1`` uses them too.
+
+    With ``curriculum.eval_seed`` set, they come from their own namespace (the entropy
+    ``[EVALUATION_NAMESPACE, eval_seed]``, which no training seed path starts with), so they are
+    the same whatever the run's ``seed``; otherwise from a child stream of ``seed``.
+    """
+    c = config.curriculum
+    if c.eval_seed is not None:
+        eval_stream = np.random.SeedSequence([EVALUATION_NAMESPACE, c.eval_seed])
+    else:
+        _, eval_stream = np.random.SeedSequence(config.seed).spawn(2)
+    return np.random.default_rng(eval_stream).integers(2**31, size=c.eval_episodes)
 
 
 def training_trials(config: MTASPConfig, run_id: str, episode: int) -> list[TrialPlan]:

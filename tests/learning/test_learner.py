@@ -144,7 +144,7 @@ def test_published_bytes_drive_an_actor_policy_like_the_learner(tmp_path) -> Non
     assert names == ["intern.safetensors", "student.safetensors", "teacher-0.safetensors"]
     assert (tmp_path / "config.yaml").exists()
     assert (tmp_path / "metrics.csv").exists()
-    assert len((tmp_path / "metrics.csv").read_text().splitlines()) == 1 + len(result.rows)
+    assert len((tmp_path / "eval.csv").read_text().splitlines()) == 1 + len(result.rows)
 
 
 def test_save_and_load_restore_every_agent(tmp_path) -> None:
