@@ -37,7 +37,7 @@ from mtasp.learning.learner import MTASPLearner, teacher_name
 from mtasp.run.checkpoint import DIR_NAME, TrainerState, load_checkpoint, save_checkpoint
 from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
 from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
-from mtasp.run.metrics import MetricsLog
+from mtasp.run.metrics import MetricsLog, budget_axes
 from mtasp.run.plots import plot_run
 from mtasp.run.resume import cut_goal_dataset, plan_resume
 from mtasp.sdk.context import Offload
@@ -95,6 +95,8 @@ class TrainerCore:
         self._checkpointed = state.episode if restored else -1
         self._goal_records = state.goal_records
         self._ready: tuple[int, dict[str, float]] | None = None  # trained, waiting for its evaluation
+        # episodes trained -> the budget spent by then: an evaluation row of round e reports it
+        self._budgets: dict[int, dict[str, int]] = {self.episode: budget_axes(self.learner.counters)}
         self._eval_agents = sorted({plan.agent for plan in evaluation_trials(config, "", 0)})
         self.trial_report = TrialReport()
         self.last_checkpoint: dict[str, float | int | bool] = {}
@@ -228,6 +230,7 @@ class TrainerCore:
     async def _finish_episode(self, episode: int, records: list[TrialRecord]) -> None:
         losses = await self._learner_thread(self._learn, [r.require_rollout() for r in records])
         self.stats["episodes"] = episode + 1
+        self._budgets[episode + 1] = budget_axes(self.learner.counters)
         row = self._episode_row(episode + 1, records, losses)
         self.metrics.add("metrics", row)
         summary: dict[str, float] = {key: row[key] for key in ("coverage", "goal_validity", "student_success")
@@ -305,8 +308,11 @@ class TrainerCore:
         rate = float(np.mean(successes))
         self.last_eval[key] = rate
         self.trial_report.evaluated.append(evaluation_key(episodes_trained, agent))
+        budget = self._budgets.get(episodes_trained, {})
+        for old in [e for e in self._budgets if e < episodes_trained]:
+            del self._budgets[old]
         self.metrics.add("eval", {
-            "episode": episodes_trained, key: rate, "eval_trials": len(records),
+            "episode": episodes_trained, **budget, key: rate, "eval_trials": len(records),
             f"{key.removesuffix('success_rate')}mean_steps": float(np.mean([r.env_steps for r in records])),
             "wall_s": time.perf_counter() - self._started,
         })

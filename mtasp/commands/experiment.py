@@ -1,0 +1,80 @@
+"""``mtasp experiment run SPEC`` and ``mtasp experiment report RESULTS`` (docs/experiments.md).
+
+``run`` runs every cell (config x seed) of a spec's grid that has no result yet, resumably
+(:mod:`mtasp.experiment.runner`); ``report`` aggregates a results folder across seeds
+(:mod:`mtasp.experiment.report`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from mtasp.errors import UserError
+
+SUBCOMMANDS = {"run": "run a spec's grid (resumable: finished cells are skipped, killed ones resumed)",
+               "report": "tables (mean, 95% bootstrap CI) and plots of a results folder"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    run_parser = sub.add_parser("run", help=SUBCOMMANDS["run"], description=SUBCOMMANDS["run"])
+    run_parser.add_argument("spec", type=Path, help="the experiment spec (YAML)")
+    run_parser.add_argument("--results", type=Path, help="where finished cells' compact results go "
+                            "(default: SPEC's folder/cells)")
+    run_parser.add_argument("--work", type=Path, help="the cells' run folders, with checkpoints "
+                            "(default: runs/experiments/NAME)")
+    run_parser.add_argument("--jobs", type=int, default=1, help="cells at once, one core each (default 1)")
+    run_parser.add_argument("--stack", action="store_true", help="run the MT-ASP cells through the Cogment "
+                            "stack (mtasp train) instead of in process; baselines always run in process")
+    run_parser.add_argument("--only", action="append", default=[], metavar="CONFIG",
+                            help="run only this config (repeatable)")
+    run_parser.add_argument("--dry-run", action="store_true", help="print each cell's state and command")
+    run_parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    report_parser = sub.add_parser("report", help=SUBCOMMANDS["report"], description=SUBCOMMANDS["report"])
+    report_parser.add_argument("results", type=Path,
+                               help="a results folder (RESULTS/CONFIG/seedK/summary.json)")
+    report_parser.add_argument("--out", type=Path, help="where to write the report (default: RESULTS)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "report":
+        from mtasp.experiment.report import write_report
+
+        if not args.results.is_dir():
+            raise UserError(f"{args.results} is not a folder")
+        print(write_report(args.results, args.out))
+        return 0
+    return run_spec(args)
+
+
+def run_spec(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from mtasp.experiment.runner import Grid, command, run_grid
+    from mtasp.experiment.spec import cells, load_spec
+
+    if args.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {args.jobs}")
+    spec = load_spec(args.spec)
+    if args.only:
+        unknown = sorted(set(args.only) - {grid.name for grid in spec.configs})
+        if unknown:
+            raise UserError(f"--only {unknown[0]}: no such config in {args.spec}; configs: "
+                            f"{', '.join(grid.name for grid in spec.configs)}")
+        spec = dataclasses.replace(spec, configs=tuple(g for g in spec.configs if g.name in args.only
+                                                       or any(g.name == o.offline_from for o in spec.configs
+                                                              if o.name in args.only)))
+    work = args.work or Path("runs/experiments") / spec.name
+    grid = Grid(spec, args.results or args.spec.parent / "cells", work, stack=args.stack)
+    if args.dry_run:
+        for cell in cells(spec):
+            state = "done" if grid.done(cell) else "to run"
+            line = "" if grid.done(cell) else " ".join(command(grid, cell))
+            print(f"{cell.key:28s} {state:7s} {line}")
+        return 0
+    code = run_grid(grid, args.jobs, progress=not args.no_progress)
+    print(f"mtasp experiment: results in {grid.results}/; tables and plots: mtasp experiment report "
+          f"{grid.results}", file=sys.stderr)
+    return code

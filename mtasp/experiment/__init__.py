@@ -1,0 +1,1 @@
+"""Experiments: a grid of configs x seeds, run resumably; cell results, cross-seed statistics, reports."""

@@ -1,0 +1,191 @@
+"""``mtasp experiment report RESULTS``: cross-seed tables and plots of a results folder.
+
+Writes next to the cell results (``RESULTS/``):
+
+* ``report.md``: one row per config: seeds, final success, AUC of the success curve over
+  episodes, the budget to *sustained* 90% on the episode, total-env-step (teacher plus
+  student) and wall-time axes, final goal coverage, the intern's final success and the
+  student-intern gap (paired by seed), and the budget spent by the end on every axis. Each
+  estimate is the mean over seeds with its 95% bootstrap CI (:mod:`mtasp.experiment.stats`).
+  A budget to sustained 90% is given only where every seed sustains 90%; otherwise the table
+  says how many did.
+* ``report.json``: the same numbers, for scripts.
+* ``success_vs_episodes.png``, ``success_vs_env_steps.png``, ``success_vs_wall_s.png``: mean
+  success with its CI band per config (interns dotted; a random policy as a flat line);
+  ``coverage_vs_goals.png``: cumulative goal coverage against goals proposed.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mtasp.atomic import atomic_write
+from mtasp.errors import UserError
+from mtasp.experiment.results import read_results
+from mtasp.experiment.stats import Estimate, aggregate, mean_ci
+
+AXES = {"episode": "episodes (equal goals and updates)", "env_steps": "environment steps, teacher + student",
+        "wall_s": "wall time (s)"}
+PLOT_FILES = {"episode": "success_vs_episodes.png", "env_steps": "success_vs_env_steps.png",
+              "wall_s": "success_vs_wall_s.png"}
+SUSTAINED = "sustained_90"
+
+Cells = list[tuple[dict[str, Any], list[dict[str, float]], list[dict[str, float]]]]
+
+
+def by_config(found: Cells) -> dict[str, Cells]:
+    """Cells grouped by config name, in the order their configs first appear (spec order)."""
+    groups: dict[str, Cells] = defaultdict(list)
+    for cell in sorted(found, key=lambda c: (c[0].get("order", 0), c[0]["seed"])):
+        groups[cell[0]["config"]].append(cell)
+    return dict(groups)
+
+
+def config_stats(group: Cells) -> dict[str, Any]:
+    """The cross-seed numbers of one config."""
+    summaries = [summary for summary, _, _ in group]
+    stats: dict[str, Any] = {"seeds": [s["seed"] for s in summaries], "kind": summaries[0]["kind"]}
+    stats["final_success"] = mean_ci([s["final_success"] for s in summaries])
+    stats["auc_episodes"] = mean_ci([s["auc_episodes"] for s in summaries])
+    coverage = [s["final_coverage"] for s in summaries if s.get("final_coverage") is not None]
+    stats["final_coverage"] = mean_ci(coverage)
+    reached = [s[SUSTAINED] for s in summaries if s.get(SUSTAINED)]
+    stats["sustained_reached"] = len(reached)
+    for axis in AXES:
+        stats[f"sustained_{axis}"] = mean_ci([r[axis] for r in reached]) if len(reached) == len(summaries) \
+            else None
+        stats[f"final_{axis}"] = mean_ci([s["final_budget"][axis] or 0.0 for s in summaries])
+    if all("intern_final_success" in s for s in summaries):
+        stats["intern_final_success"] = mean_ci([s["intern_final_success"] for s in summaries])
+        stats["student_intern_gap"] = mean_ci([s["final_success"] - s["intern_final_success"]
+                                               for s in summaries])
+    return stats
+
+
+def _cell(value: Estimate | None, digits: int = 2) -> str:
+    return "-" if value is None or value.n == 0 else value.format(digits)
+
+
+def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
+    """The report's table (see the module docstring)."""
+    head = ("| config | seeds | final success | AUC (episodes) | episodes to sustained 90% "
+            "| env steps to sustained 90% | wall s to sustained 90% | final coverage | intern final success "
+            "| student - intern | episodes | env steps | wall s |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    for name, s in groups.items():
+        n = len(s["seeds"])
+        sustained = [_cell(s[f"sustained_{axis}"], 0) if s[f"sustained_{axis}"] is not None
+                     else f"{s['sustained_reached']}/{n} seeds reach it" for axis in AXES]
+        lines.append(" | ".join([
+            f"| {name}", str(n), _cell(s["final_success"]), _cell(s["auc_episodes"]), *sustained,
+            _cell(s["final_coverage"]), _cell(s.get("intern_final_success")),
+            _cell(s.get("student_intern_gap")),
+            f"{s['final_episode'].mean:.0f}", f"{s['final_env_steps'].mean:.0f}",
+            f"{s['final_wall_s'].mean:.0f} |"]))
+    return "\n".join(lines) + "\n"
+
+
+def _curves(group: Cells, axis: str, key: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    curves = []
+    for _, rows, _ in group:
+        points = [(row[axis], row[key]) for row in rows if axis in row and key in row]
+        if points:
+            curves.append((np.array([x for x, _ in points]), np.array([y for _, y in points])))
+    return curves
+
+
+def plot_axis(groups: dict[str, Cells], axis: str, out: Path) -> None:
+    """Success (mean and CI band per config) against one budget axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, ax = plt.subplots(figsize=(8, 5))
+    for index, (name, group) in enumerate(groups.items()):
+        color = f"C{index % 10}"
+        series = (("success_rate", "-", name), ("intern_success_rate", ":", f"{name} intern"))
+        for key, style, label in series:
+            curves = _curves(group, axis, key)
+            if not curves:
+                continue
+            if group[0][0]["kind"] == "random":
+                level = mean_ci([y[-1] for _, y in curves]).mean
+                ax.axhline(level, color=color, linestyle="--", label=f"{label} ({level:.2f})")
+                continue
+            x, (mean, low, high) = aggregate(curves)
+            ax.plot(x, mean, style, color=color, label=label)
+            ax.fill_between(x, low, high, color=color, alpha=0.15)
+    ax.set(xlabel=AXES[axis], ylabel="success rate on the evaluation goals", ylim=(-0.02, 1.02),
+           title=f"Success against {AXES[axis]} (mean, 95% bootstrap CI)")
+    _save(figure, ax, out)
+
+
+def plot_coverage(groups: dict[str, Cells], out: Path) -> None:
+    """Cumulative goal coverage against goals proposed (mean and CI band per config)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, ax = plt.subplots(figsize=(8, 5))
+    for index, (name, group) in enumerate(groups.items()):
+        curves = []
+        for _, _, metrics in group:
+            points = [(row["goals_proposed"], row["coverage"]) for row in metrics
+                      if "goals_proposed" in row and "coverage" in row]
+            if points:
+                curves.append((np.array([x for x, _ in points]), np.array([y for _, y in points])))
+        if not curves:
+            continue
+        x, (mean, low, high) = aggregate(curves)
+        ax.plot(x, mean, color=f"C{index % 10}", label=name)
+        ax.fill_between(x, low, high, color=f"C{index % 10}", alpha=0.15)
+    ax.set(xlabel="goals proposed", ylabel="fraction of goal-grid cells covered",
+           title="Cumulative goal coverage (mean, 95% bootstrap CI)")
+    _save(figure, ax, out)
+
+
+def _save(figure, ax, out: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best", fontsize=8)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    plt.close(figure)
+    atomic_write(out, buffer.getvalue(), durable=False)
+
+
+def write_report(results: Path, out: Path | None = None) -> Path:
+    """Aggregate ``results`` into report.md, report.json and the plots (in ``out``, default ``results``)."""
+    found = read_results(results)
+    if not found:
+        raise UserError(f"{results}: no finished cell (no */seed*/summary.json)")
+    out = out or results
+    out.mkdir(parents=True, exist_ok=True)
+    groups = by_config(found)
+    numbers = {name: config_stats(group) for name, group in groups.items()}
+    text = ["# Results\n", f"{len(found)} cells from `{results}`; mean over seeds [95% bootstrap CI].\n",
+            markdown_table(numbers)]
+    atomic_write(out / "report.md", "\n".join(text).encode(), durable=False)
+    atomic_write(out / "report.json", (json.dumps(numbers, indent=1, default=_plain) + "\n").encode(),
+                 durable=False)
+    for axis in AXES:
+        plot_axis(groups, axis, out / PLOT_FILES[axis])
+    plot_coverage(groups, out / "coverage_vs_goals.png")
+    return out / "report.md"
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Estimate):
+        return {"mean": value.mean, "low": value.low, "high": value.high, "n": value.n}
+    raise TypeError(f"not JSON: {value!r}")

@@ -1,0 +1,129 @@
+"""A finished cell's compact result: what a results folder (meant to be committed) holds per cell.
+
+``RESULTS/CONFIG/seedK/`` gets, from the cell's run folder:
+
+* ``config.yaml``: the cell's full config;
+* ``eval.csv``: every evaluation row (success rates and the budget axes), one row per round
+  (a distributed run's student and intern rows of one round are merged);
+* ``metrics.csv``: a few columns per episode (coverage, goal validity, training success,
+  goals proposed, wall time);
+* ``summary.json`` (written last: its presence marks the cell finished): the cell, the final
+  budget on every axis, final success, AUC, the budget to sustained 90%, coverage, intern.
+
+No weights, replay or goal dataset: those stay in the work folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from mtasp.atomic import atomic_write, replace_directory, staging_dir
+from mtasp.experiment.spec import Cell
+from mtasp.experiment.stats import auc, sustained_index
+from mtasp.run.metrics import BUDGET_AXES, read_table
+
+SUMMARY = "summary.json"
+THRESHOLD = 0.9
+METRICS_COLUMNS = ("episode", "trials", "goals_proposed", "coverage", "goal_validity", "student_success",
+                   "intern_success", "wall_s")
+
+
+def eval_rows(run_dir: Path) -> list[dict[str, float]]:
+    """The evaluation rows of a run folder, one per round (rows of one episode merged), as numbers."""
+    merged: dict[float, dict[str, float]] = {}
+    for row in read_table(run_dir, "eval"):
+        values = {key: float(value) for key, value in row.items() if value not in ("", None)}
+        merged.setdefault(values["episode"], {}).update(values)
+    return [merged[episode] for episode in sorted(merged)]
+
+
+def slim_metrics(run_dir: Path) -> list[dict[str, float]]:
+    """The per-episode columns a result keeps; ``goals_proposed`` counted from the trials if absent."""
+    rows, proposed = [], 0
+    for row in read_table(run_dir, "metrics"):
+        proposed += int(float(row.get("trials") or 0))
+        slim = {key: row[key] for key in METRICS_COLUMNS if row.get(key, "") != ""}
+        slim["goals_proposed"] = row.get("budget/goals_proposed") or str(proposed)
+        rows.append({key: float(value) for key, value in slim.items()})
+    return rows
+
+
+def summarize(cell: Cell, rows: list[dict[str, float]], metrics: list[dict[str, float]]) -> dict[str, Any]:
+    """The summary of a finished cell (see the module docstring)."""
+    if not rows:
+        raise ValueError(f"cell {cell.key}: no evaluation rows")
+    episodes = [row["episode"] for row in rows]
+    success = [row.get("success_rate", 0.0) for row in rows]
+    index = sustained_index(success, THRESHOLD)
+    grid = cell.grid
+    summary: dict[str, Any] = {
+        "config": grid.name, "order": cell.order, "seed": cell.seed, "kind": grid.kind,
+        "teachers": grid.teachers,
+        "baseline": grid.baseline, "offline_from": grid.offline_from,
+        "final_budget": {axis: rows[-1].get(axis) for axis in BUDGET_AXES},
+        "final_success": success[-1], "auc_episodes": auc(episodes, success),
+        f"sustained_{int(THRESHOLD * 100)}": (None if index is None else
+                                              {axis: rows[index].get(axis) for axis in BUDGET_AXES}),
+        "final_coverage": rows[-1].get("goal_coverage", metrics[-1].get("coverage") if metrics else None),
+    }
+    if any("intern_success_rate" in row for row in rows):
+        intern = [row.get("intern_success_rate", 0.0) for row in rows]
+        summary.update(intern_final_success=intern[-1], intern_auc_episodes=auc(episodes, intern))
+    return summary
+
+
+def collect(cell: Cell, run_dir: Path, result_dir: Path) -> dict[str, Any]:
+    """Write ``result_dir`` (whole, atomically) from the finished run in ``run_dir``; the summary."""
+    rows, metrics = eval_rows(run_dir), slim_metrics(run_dir)
+    summary = summarize(cell, rows, metrics)
+    result_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = staging_dir(result_dir)
+    staging.mkdir()
+    shutil.copyfile(run_dir / "config.yaml", staging / "config.yaml")
+    (staging / "eval.csv").write_text(_csv(rows))
+    if metrics:
+        (staging / "metrics.csv").write_text(_csv(metrics))
+    atomic_write(staging / SUMMARY, (json.dumps(summary, indent=1) + "\n").encode())
+    replace_directory(staging, result_dir)
+    return summary
+
+
+Rows = list[dict[str, float]]
+
+
+def read_results(results: Path) -> list[tuple[dict[str, Any], Rows, Rows]]:
+    """Every finished cell under ``results``: (summary, evaluation rows, metrics rows)."""
+    found = []
+    for path in sorted(results.glob(f"*/*/{SUMMARY}")):
+        folder = path.parent
+        if folder.name.startswith(".") or folder.parent.name.startswith("."):
+            continue  # a result still being written (mtasp.atomic's staging folder)
+        summary = json.loads(path.read_text())
+        found.append((summary, _read_numbers(folder / "eval.csv"), _read_numbers(folder / "metrics.csv")))
+    return found
+
+
+def _read_numbers(path: Path) -> list[dict[str, float]]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as handle:
+        return [{key: float(value) for key, value in row.items() if value != ""}
+                for row in csv.DictReader(handle)]
+
+
+def _csv(rows: list[dict[str, float]]) -> str:
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=columns, restval="")
+    writer.writeheader()
+    writer.writerows({key: _number(value) for key, value in row.items()} for row in rows)
+    return text.getvalue()
+
+
+def _number(value: float) -> int | float:
+    return int(value) if float(value).is_integer() else value

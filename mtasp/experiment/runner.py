@@ -1,0 +1,185 @@
+"""``mtasp experiment run``: every cell of a spec's grid, resumable, ``--jobs`` at a time.
+
+Each cell runs as its own process (``python -m mtasp local ...``, or ``mtasp train`` on the
+Cogment stack with ``--stack``), with one torch thread and ``OMP_NUM_THREADS=1``: one core
+per cell. Its run folder is ``WORK/CONFIG/seedK/`` (checkpoints, goal dataset, logs: not
+meant to be committed) and its output goes to ``WORK/CONFIG/seedK.log``. When it exits
+cleanly its compact result goes to ``RESULTS/CONFIG/seedK/`` (:mod:`mtasp.experiment.results`).
+
+Killed at any moment (Ctrl-C, ``kill -9``: the cells die with the runner), a rerun:
+
+* skips every cell whose result is in RESULTS;
+* collects a cell whose run finished but was not collected yet;
+* resumes a cell whose run folder has a checkpoint (``--resume``), from that checkpoint;
+* starts the others afresh (a run folder without a checkpoint is replaced).
+
+Offline-intern cells wait for their source cell (same seed), whose run folder they replay.
+A failed cell is reported with its log and the others go on; the exit status is then 1.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mtasp.config.base import save_config
+from mtasp.errors import UserError
+from mtasp.experiment.results import SUMMARY, collect
+from mtasp.experiment.spec import Cell, ExperimentSpec, cells
+from mtasp.run.metrics import read_table
+from mtasp.stack.processes import die_with_parent
+
+CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+@dataclass
+class Grid:
+    """Where a spec's cells run and land, and how."""
+
+    spec: ExperimentSpec
+    results: Path
+    work: Path
+    stack: bool = False
+    failed: dict[str, str] = field(default_factory=dict)
+
+    def run_dir(self, cell: Cell) -> Path:
+        return self.work / cell.grid.name / f"seed{cell.seed}"
+
+    def result_dir(self, cell: Cell) -> Path:
+        return self.results / cell.grid.name / f"seed{cell.seed}"
+
+    def log(self, cell: Cell) -> Path:
+        return self.work / cell.grid.name / f"seed{cell.seed}.log"
+
+    def done(self, cell: Cell) -> bool:
+        return (self.result_dir(cell) / SUMMARY).is_file()
+
+
+def command(grid: Grid, cell: Cell) -> list[str]:
+    """The command line of ``cell``: a fresh start, or a resume from its checkpoint."""
+    run_dir = grid.run_dir(cell)
+    stack = grid.stack and cell.grid.kind == "train" and cell.config.curriculum.mode == "teachers"
+    tool = [sys.executable, "-m", "mtasp", "train" if stack else "local"]
+    quiet = ["--no-progress"] if stack else ["--quiet"]
+    if (run_dir / "checkpoint" / "manifest.json").is_file():
+        return [*tool, "--resume", str(run_dir), *quiet]
+    fresh = ["--run-dir", str(run_dir), "--overwrite", *quiet]
+    if cell.grid.kind == "offline":
+        source = grid.run_dir(_source(grid, cell))
+        if not (source / "goals.jsonl").is_file():
+            raise UserError(f"cell {cell.key} replays {source}/goals.jsonl, which is missing (the source "
+                            f"cell's run folder is gone: remove {grid.result_dir(_source(grid, cell))} "
+                            "to run it again)")
+        return [*tool, "--from-goals", str(source), *fresh, *[f"--set={item}" for item in cell.overrides]]
+    config_file = run_dir.with_suffix(".yaml")
+    config_file.parent.mkdir(parents=True, exist_ok=True)
+    save_config(cell.config, config_file)
+    baseline = ["--baseline", "random_policy"] if cell.grid.kind == "random" else []
+    return [*tool, "--config", str(config_file), *fresh, *baseline]
+
+
+def _source(grid: Grid, cell: Cell) -> Cell:
+    return next(c for c in cells(grid.spec) if c.key == cell.source_key)
+
+
+def finished_run(run_dir: Path) -> bool:
+    """Whether the run folder holds a finished run: its final evaluation and, if it trains, the checkpoint."""
+    from mtasp.config.base import from_dict, read_file
+    from mtasp.config.run import RunConfig
+
+    if not (run_dir / "config.yaml").is_file() or not (run_dir / "checkpoint" / "manifest.json").is_file():
+        return False
+    episodes = from_dict(RunConfig, read_file(run_dir / "config.yaml")).curriculum.episodes
+    return any(int(float(row["episode"])) >= episodes for row in read_table(run_dir, "eval"))
+
+
+def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
+    """Run every unfinished cell, ``jobs`` at a time; 0 if all finished, 1 if some failed."""
+    from tqdm import tqdm
+
+    todo = [cell for cell in cells(grid.spec) if not grid.done(cell)]
+    total = len(cells(grid.spec))
+    bar = tqdm(total=total, initial=total - len(todo), unit="cell", desc=grid.spec.name, disable=not progress)
+    running: dict[int, tuple[Cell, subprocess.Popen]] = {}
+    try:
+        while todo or running:
+            for cell in _ready(grid, todo, running, jobs):
+                todo.remove(cell)
+                if finished_run(grid.run_dir(cell)):
+                    _finish(grid, cell, 0, bar)
+                else:
+                    process = _start(grid, cell)
+                    running[process.pid] = (cell, process)
+            bar.set_postfix_str(" ".join(cell.key for cell, _ in running.values()), refresh=True)
+            if running:
+                _reap(grid, running, bar)
+    except KeyboardInterrupt:
+        _stop(running)
+        raise
+    finally:
+        bar.close()
+    for key, reason in grid.failed.items():
+        print(f"mtasp experiment: cell {key} failed: {reason}", file=sys.stderr)
+    return 1 if grid.failed else 0
+
+
+def _ready(grid: Grid, todo: list[Cell], running: dict, jobs: int) -> list[Cell]:
+    """Cells to start now: up to the free job slots, offline cells only once their source is done."""
+    ready = []
+    busy = {cell.key for cell, _ in running.values()} | {cell.key for cell in todo}
+    for cell in todo:
+        if len(running) + len(ready) >= jobs:
+            break
+        if cell.grid.kind == "offline" and cell.source_key in busy:
+            continue
+        if cell.grid.kind == "offline" and cell.source_key in grid.failed:
+            grid.failed[cell.key] = f"its source cell {cell.source_key} failed"
+            todo.remove(cell)
+            return _ready(grid, todo, running, jobs)
+        ready.append(cell)
+    return ready
+
+
+def _start(grid: Grid, cell: Cell) -> subprocess.Popen:
+    argv = command(grid, cell)
+    log = grid.log(cell)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("ab") as handle:
+        handle.write(f"$ {' '.join(argv)}\n".encode())
+        handle.flush()
+        return subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                env={**os.environ, **CHILD_ENV}, preexec_fn=die_with_parent)
+
+
+def _reap(grid: Grid, running: dict[int, tuple[Cell, subprocess.Popen]], bar) -> None:
+    """Wait for one cell's process to exit, and finish it."""
+    pid, status = os.wait()
+    if pid not in running:
+        return
+    cell, process = running.pop(pid)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    _finish(grid, cell, process.returncode, bar)
+
+
+def _finish(grid: Grid, cell: Cell, code: int, bar) -> None:
+    if code == 0:
+        try:
+            collect(cell, grid.run_dir(cell), grid.result_dir(cell))
+        except (OSError, ValueError, KeyError) as error:
+            grid.failed[cell.key] = f"its result could not be collected ({error}); see {grid.log(cell)}"
+    else:
+        grid.failed[cell.key] = f"exit status {code}; see {grid.log(cell)}"
+    bar.update(1)
+
+
+def _stop(running: dict[int, tuple[Cell, subprocess.Popen]]) -> None:
+    """Ctrl-C: the cells got it too (same process group); make sure they are gone."""
+    for _, process in running.values():
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
