@@ -148,7 +148,8 @@ def _start(grid: Grid, cell: Cell) -> subprocess.Popen:
     log = grid.log(cell)
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("ab") as handle:
-        handle.write(f"$ {' '.join(argv)}\n".encode())
+        # each command on a line of its own, even after a killed cell's torn last line
+        handle.write(f"{chr(10) if handle.tell() else ''}$ {' '.join(argv)}\n".encode())
         handle.flush()
         return subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 env={**os.environ, **CHILD_ENV}, preexec_fn=die_with_parent)

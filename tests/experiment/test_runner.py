@@ -1,0 +1,88 @@
+"""``mtasp experiment run``, killed with SIGKILL mid-grid and rerun: finished cells are skipped,
+the killed cell resumes from its checkpoint, and the grid completes with each episode once."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import psutil
+import pytest
+import yaml
+
+from mtasp.run.metrics import read_table
+from tests.helpers.services import REPO, wait_until
+
+TINY = ["td3.batch_size=16", "network.hidden_sizes=[32,32]", "buffer.hindsight=none",
+        "curriculum.teacher_steps=4", "curriculum.student_steps=6", "curriculum.demo_batch_size=8",
+        "curriculum.student_updates_per_episode=2", "curriculum.teacher_updates_per_goal=1",
+        "curriculum.eval_every=5", "curriculum.eval_episodes=2", "curriculum.eval_seed=7"]
+SLOW_EPISODES = 150
+
+
+def _spec(tmp_path: Path) -> Path:
+    spec = {"name": "killed", "preset": "fetch-reach-quick", "set": TINY, "goals_per_episode": 2,
+            "seeds": [1],
+            "configs": [{"name": "fast", "baseline": "no_curriculum", "set": ["curriculum.episodes=2"]},
+                        {"name": "slow", "teachers": 2, "set": [f"curriculum.episodes={SLOW_EPISODES}"]}]}
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def _runner(tmp_path: Path) -> list[str]:
+    return [sys.executable, "-m", "mtasp", "experiment", "run", str(_spec(tmp_path)), "--work",
+            str(tmp_path / "work"), "--results", str(tmp_path / "results"), "--no-progress"]
+
+
+def _checkpointed_episode(run_dir: Path) -> int:
+    try:
+        return json.loads((run_dir / "checkpoint" / "manifest.json").read_text())["episode"]
+    except (OSError, ValueError, KeyError):
+        return -1
+
+
+@pytest.mark.slow
+def test_a_killed_grid_resumes_its_killed_cell_and_skips_finished_ones(tmp_path: Path) -> None:
+    pytest.importorskip("gymnasium_robotics")
+    fast = tmp_path / "results" / "fast" / "seed1" / "summary.json"
+    slow_run = tmp_path / "work" / "slow" / "seed1"
+    runner = subprocess.Popen(_runner(tmp_path), cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        wait_until(lambda: fast.is_file() and _checkpointed_episode(slow_run) >= 3, 300,
+                   "the fast cell's result and a checkpoint of the slow cell")
+        cells = psutil.Process(runner.pid).children(recursive=True)
+        os.kill(runner.pid, signal.SIGKILL)
+        runner.wait(30)
+        _, alive = psutil.wait_procs(cells, timeout=30)   # the cells die with the runner
+        assert not alive
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+    killed_at = _checkpointed_episode(slow_run)
+    assert 3 <= killed_at < SLOW_EPISODES
+    assert not (tmp_path / "results" / "slow").exists()
+    fast_result = fast.stat().st_mtime_ns
+
+    done = subprocess.run(_runner(tmp_path), cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert fast.stat().st_mtime_ns == fast_result                 # skipped, not rerun
+    log = (tmp_path / "work" / "slow" / "seed1.log").read_text()
+    assert f"--resume {slow_run}" in log
+    resumed = json.loads((slow_run / "run.json").read_text())["resumed"]
+    assert [entry["from_episode"] for entry in resumed] == [killed_at]
+    episodes = [int(row["episode"]) for row in read_table(slow_run, "metrics")]
+    assert episodes == list(range(1, SLOW_EPISODES + 1))     # each episode once
+    summary = json.loads((tmp_path / "results" / "slow" / "seed1" / "summary.json").read_text())
+    assert summary["final_budget"]["episode"] == SLOW_EPISODES
+    assert summary["final_budget"]["goals_proposed"] == 2 * SLOW_EPISODES
+
+    again = subprocess.run(_runner(tmp_path), cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0
+    for name, started in (("fast", 1), ("slow", 2)):  # nothing started again
+        lines = (tmp_path / "work" / name / "seed1.log").read_text().splitlines()
+        assert sum(line.startswith("$ ") for line in lines) == started, name

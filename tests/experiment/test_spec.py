@@ -1,0 +1,54 @@
+"""Experiment specs: the grid's cells and their configs, and bad specs refused by name."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mtasp.config.base import ConfigError
+from mtasp.experiment.spec import cells, load_spec
+
+BASE = {"name": "grid", "preset": "fetch-reach", "set": ["buffer.hindsight=none"], "goals_per_episode": 16,
+        "seeds": [1, 2], "tuning_seeds": [100],
+        "configs": [{"name": "N1", "teachers": 1}, {"name": "N4", "teachers": 4},
+                    {"name": "none", "baseline": "no_curriculum"},
+                    {"name": "random", "baseline": "random_policy"},
+                    {"name": "N1-offline", "offline_from": "N1"}]}
+
+
+def _write(tmp_path: Path, **changes) -> Path:
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump({**BASE, **changes}))
+    return path
+
+
+def test_cells_keep_n_times_m_and_the_seed(tmp_path: Path) -> None:
+    grid = cells(load_spec(_write(tmp_path)))
+    assert [cell.key for cell in grid][:3] == ["N1/seed1", "N1/seed2", "N4/seed1"]
+    by_key = {cell.key: cell for cell in grid}
+    n4 = by_key["N4/seed2"].config
+    assert (n4.curriculum.n_teachers, n4.curriculum.goals_per_teacher, n4.seed) == (4, 4, 2)
+    assert n4.buffer.hindsight == "none" and n4.torch_threads == 1
+    none = by_key["none/seed1"].config.curriculum
+    assert (none.mode, none.n_teachers * none.goals_per_teacher) == ("none", 16)
+    assert by_key["N1-offline/seed2"].config is None and by_key["N1-offline/seed2"].source_key == "N1/seed2"
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"configs": [{"name": "N3", "teachers": 3}]},
+     "configs[0].teachers: 3 does not divide goals_per_episode"),
+    ({"configs": [{"name": "a", "teachers": 1}, {"name": "a", "teachers": 2}]},
+     "configs[1].name: 'a' appears"),
+    ({"configs": [{"name": "x", "offline_from": "N1"}, {"name": "N1", "teachers": 1}]},
+     "configs[0].offline_from: 'N1' is not an earlier training config"),
+    ({"tuning_seeds": [2]}, "tuning_seeds: [2] are also reported seeds"),
+    ({"seeds": []}, "seeds: expected distinct seeds"),
+    ({"configs": [{"name": "none", "baseline": "no_curriculum", "teachers": 2}]}, "takes no teachers"),
+    ({"configs": [{"name": "N1", "teachers": 1, "set": ["td3.batch_size=many"]}]},
+     "configs 'N1': td3.batch_size: expected int"),
+])
+def test_a_bad_spec_is_refused_naming_the_field(tmp_path: Path, changes: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        cells(load_spec(_write(tmp_path, **changes)))
