@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 def run_spec(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from mtasp.experiment.runner import Grid, command, run_grid
+    from mtasp.experiment.runner import Grid, run_grid
     from mtasp.experiment.spec import cells, load_spec
 
     if args.jobs < 1:
@@ -70,11 +70,20 @@ def run_spec(args: argparse.Namespace) -> int:
     grid = Grid(spec, args.results or args.spec.parent / "cells", work, stack=args.stack)
     if args.dry_run:
         for cell in cells(spec):
-            state = "done" if grid.done(cell) else "to run"
-            line = "" if grid.done(cell) else " ".join(command(grid, cell))
-            print(f"{cell.key:28s} {state:7s} {line}")
+            print(f"{cell.key:28s} {_dry_run_line(grid, cell)}")
         return 0
     code = run_grid(grid, args.jobs, progress=not args.no_progress)
     print(f"mtasp experiment: results in {grid.results}/; tables and plots: mtasp experiment report "
           f"{grid.results}", file=sys.stderr)
     return code
+
+
+def _dry_run_line(grid, cell) -> str:
+    """A cell's state and the command it would run (an offline cell waits for its source's goals)."""
+    from mtasp.experiment.runner import command
+
+    if grid.done(cell):
+        return "done"
+    if cell.grid.kind == "offline" and not (grid.work / cell.source_key / "goals.jsonl").is_file():
+        return f"waits for {cell.source_key}, then replays its goals.jsonl"
+    return f"to run  {' '.join(command(grid, cell))}"
