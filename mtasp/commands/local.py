@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from mtasp.commands.common import add_config_arguments, config_from_args
 from mtasp.commands.train import prepare_run_dir
 from mtasp.config.base import ConfigError, from_dict, read_file
@@ -23,6 +25,7 @@ from mtasp.errors import UserError
 from mtasp.run.metrics import read_table
 
 RANDOM_POLICY = "random_policy"
+RANDOM_POLICY_STREAM = 0x72616E64  # "rand": the random policy's actions, a seed path of their own
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -109,7 +112,9 @@ def run_random_policy(config: RunConfig, run_dir: Path) -> float:
     started = time.perf_counter()
     try:
         seeds = evaluation_seeds(config)
-        rate = evaluate(task, RandomPolicy(task.spec), c.eval_episodes, c.student_steps, seeds)
+        # its own stream (the config's seed, apart from the evaluation goals' namespace)
+        policy = RandomPolicy(task.spec, np.random.default_rng([RANDOM_POLICY_STREAM, config.seed]))
+        rate = evaluate(task, policy, c.eval_episodes, c.student_steps, seeds)
         folder.evaluation({"episode": 0, **budget_axes({}), "wall_s": time.perf_counter() - started,
                            "success_rate": rate})
     finally:

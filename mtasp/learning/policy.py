@@ -88,14 +88,17 @@ class RandomPolicy:
     """Uniformly random actions within the task's bounds: the floor every learned policy must beat.
 
     It acts like a :class:`Policy` (same ``act`` signature, ``version`` 0) and ignores the
-    observation and the exploration noise; its randomness is the ``rng`` it is handed.
+    observation, the exploration noise and the ``rng`` it is handed: its actions come from
+    its own generator, because :func:`mtasp.learning.loop.evaluate` hands every turn a
+    generator seeded like the turn's goal, and uniform actions drawn from that same stream
+    would point towards the goal.
     """
 
     version = 0
 
-    def __init__(self, spec: TaskSpec) -> None:
-        self.spec = spec
+    def __init__(self, spec: TaskSpec, rng: np.random.Generator) -> None:
+        self.spec, self.rng = spec, rng
 
-    def act(self, obs: TaskObservation, explore_sigma: float, rng: np.random.Generator) -> np.ndarray:
+    def act(self, obs: TaskObservation, explore_sigma: float, rng: np.random.Generator | None) -> np.ndarray:
         action = self.spec.action
-        return rng.uniform(action.low, action.high).astype(action.dtype)
+        return self.rng.uniform(action.low, action.high).astype(action.dtype)

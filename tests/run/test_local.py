@@ -9,10 +9,12 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mtasp.cli import main
 from mtasp.learning.loop import run_algorithm1
+from mtasp.learning.policy import RandomPolicy
 from mtasp.run.goal_dataset import read_goal_dataset
 from mtasp.run.metrics import BUDGET_AXES, read_table
 from tests.learning.conftest import TINY, tiny_config
@@ -61,6 +63,13 @@ def test_random_policy_is_one_evaluation_without_training(tmp_path: Path) -> Non
     assert int(row["episode"]) == 0 and int(row["env_steps"]) == 0
     assert 0.0 <= float(row["success_rate"]) <= 1.0
     assert not (run / "checkpoint").exists()
+
+
+def test_the_random_policy_draws_from_its_own_generator_not_the_goals() -> None:
+    policy = RandomPolicy(ToyTask().spec, np.random.default_rng(1))
+    # evaluate() hands each turn a generator seeded like its goal: the actions must not follow it
+    first, second = (policy.act(None, 0.0, np.random.default_rng(7)) for _ in range(2))
+    assert not np.array_equal(first, second) and np.all(np.abs(first) <= 1.0)
 
 
 class _KilledTask(ToyTask):
