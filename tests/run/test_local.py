@@ -7,6 +7,8 @@ The folder is what the other commands read: ``mtasp plot`` draws its success pan
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +19,7 @@ from mtasp.learning.loop import run_algorithm1
 from mtasp.learning.policy import RandomPolicy
 from mtasp.run.goal_dataset import read_goal_dataset
 from mtasp.run.metrics import BUDGET_AXES, read_table
+from tests.helpers.services import REPO
 from tests.learning.conftest import TINY, tiny_config
 from tests.learning.toy import ToyTask
 
@@ -115,3 +118,20 @@ def test_resume_refuses_a_finished_run_and_conflicting_flags(tmp_path: Path, cap
     assert "has finished" in capsys.readouterr().err
     assert main(["local", "--resume", str(run), "--set", "seed=3"]) == 2
     assert "drop --set" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_distributed_offline_intern_trains_on_a_local_runs_goals(tmp_path: Path) -> None:
+    """``mtasp train --from-goals`` (the Cogment stack) replays what ``mtasp local`` recorded."""
+    pytest.importorskip("gymnasium_robotics")
+    run = tmp_path / "local"
+    assert main(["local", "--preset", "fetch-reach-quick", "--run-dir", str(run), "--quiet", *FETCH]) == 0
+    offline = tmp_path / "offline"
+    argv = [sys.executable, "-m", "mtasp", "train", "--from-goals", str(run), "--run-dir", str(offline),
+            "--no-progress"]
+    result = subprocess.run(argv, capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    valid_episodes = {g.episode for g in read_goal_dataset(run) if g.valid}
+    assert [int(row["episode"]) for row in read_table(offline, "metrics")] == list(
+        range(1, len(valid_episodes) + 1))
+    assert read_table(offline, "eval")[-1]["success_rate"] != ""
