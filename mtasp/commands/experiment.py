@@ -36,6 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     report_parser.add_argument("results", type=Path,
                                help="a results folder (RESULTS/CONFIG/seedK/summary.json)")
     report_parser.add_argument("--out", type=Path, help="where to write the report (default: RESULTS)")
+    report_parser.add_argument("--compare", action="append", default=[], metavar="A:B",
+                               help="also tabulate A - B (final success, AUC), paired by seed (repeatable)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,7 +46,13 @@ def run(args: argparse.Namespace) -> int:
 
         if not args.results.is_dir():
             raise UserError(f"{args.results} is not a folder")
-        print(write_report(args.results, args.out))
+        pairs = []
+        for text in args.compare:
+            a, sep, b = text.partition(":")
+            if not sep or not a or not b:
+                raise UserError(f"--compare {text!r}: expected A:B, two config names")
+            pairs.append((a, b))
+        print(write_report(args.results, args.out, pairs))
         return 0
     return run_spec(args)
 

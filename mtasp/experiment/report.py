@@ -9,6 +9,9 @@ Writes next to the cell results (``RESULTS/``):
   estimate is the mean over seeds with its 95% bootstrap CI (:mod:`mtasp.experiment.stats`).
   A budget to sustained 90% is given only where every seed sustains 90%; otherwise the table
   says how many did.
+* with ``--compare A:B`` (repeatable), a table of differences A - B of final success and
+  AUC, paired by seed (the same seed of both configs, evaluated on the same goals), each
+  with the bootstrap CI of its mean: the direct test of "A beats B";
 * ``report.json``: the same numbers, for scripts.
 * ``success_vs_episodes.png``, ``success_vs_env_steps.png``, ``success_vs_wall_s.png``: mean
   success with its CI band per config (interns dotted; a random policy as a flat line);
@@ -91,6 +94,30 @@ def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_differences(groups: dict[str, Cells], pairs: list[tuple[str, str]]) -> dict[str, dict]:
+    """For each (A, B): the mean difference A - B over the seeds both have, with its CI."""
+    out = {}
+    for a, b in pairs:
+        for name in (a, b):
+            if name not in groups:
+                raise UserError(f"--compare {a}:{b}: no config '{name}' in the results; configs: "
+                                f"{', '.join(groups)}")
+        left = {s["seed"]: s for s, _, _ in groups[a]}
+        right = {s["seed"]: s for s, _, _ in groups[b]}
+        seeds = sorted(set(left) & set(right))
+        out[f"{a} - {b}"] = {"seeds": seeds, **{key: mean_ci([left[k][key] - right[k][key] for k in seeds])
+                                                for key in ("final_success", "auc_episodes")}}
+    return out
+
+
+def differences_table(differences: dict[str, dict]) -> str:
+    lines = ["| difference (paired by seed) | seeds | final success | AUC (episodes) |", "|---|---|---|---|"]
+    for name, d in differences.items():
+        cells = [name, str(len(d["seeds"])), _cell(d["final_success"]), _cell(d["auc_episodes"])]
+        lines.append(f"| {' | '.join(cells)} |")
+    return "\n".join(lines) + "\n"
+
+
 def _curves(group: Cells, axis: str, key: str) -> list[tuple[np.ndarray, np.ndarray]]:
     curves = []
     for _, rows, _ in group:
@@ -165,7 +192,8 @@ def _save(figure, ax, out: Path) -> None:
     atomic_write(out, buffer.getvalue(), durable=False)
 
 
-def write_report(results: Path, out: Path | None = None) -> Path:
+def write_report(results: Path, out: Path | None = None,
+                 compare: list[tuple[str, str]] | None = None) -> Path:
     """Aggregate ``results`` into report.md, report.json and the plots (in ``out``, default ``results``)."""
     found = read_results(results)
     if not found:
@@ -176,6 +204,10 @@ def write_report(results: Path, out: Path | None = None) -> Path:
     numbers = {name: config_stats(group) for name, group in groups.items()}
     text = ["# Results\n", f"{len(found)} cells from `{results}`; mean over seeds [95% bootstrap CI].\n",
             markdown_table(numbers)]
+    if compare:
+        differences = paired_differences(groups, compare)
+        numbers["differences"] = differences
+        text += ["## Paired differences\n", differences_table(differences)]
     atomic_write(out / "report.md", "\n".join(text).encode(), durable=False)
     atomic_write(out / "report.json", (json.dumps(numbers, indent=1, default=_plain) + "\n").encode(),
                  durable=False)

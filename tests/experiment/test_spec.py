@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from mtasp.config.base import ConfigError
+from mtasp.errors import UserError
 from mtasp.experiment.spec import cells, load_spec
 
 BASE = {"name": "grid", "preset": "fetch-reach", "set": ["buffer.hindsight=none"], "goals_per_episode": 16,
@@ -52,3 +53,29 @@ def test_cells_keep_n_times_m_and_the_seed(tmp_path: Path) -> None:
 def test_a_bad_spec_is_refused_naming_the_field(tmp_path: Path, changes: dict, message: str) -> None:
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         cells(load_spec(_write(tmp_path, **changes)))
+
+
+def test_the_runner_builds_each_cells_command(tmp_path: Path) -> None:
+    from mtasp.experiment.runner import Grid, command
+
+    spec = load_spec(_write(tmp_path))
+    by_key = {cell.key: cell for cell in cells(spec)}
+    grid = Grid(spec, tmp_path / "results", tmp_path / "work")
+    fresh = command(grid, by_key["N4/seed1"])
+    assert fresh[2:4] == ["mtasp", "local"] and "--overwrite" in fresh
+    config_file = Path(fresh[fresh.index("--config") + 1])
+    assert yaml.safe_load(config_file.read_text())["curriculum"]["n_teachers"] == 4
+    assert command(grid, by_key["random/seed1"])[-2:] == ["--baseline", "random_policy"]
+    stacked = Grid(spec, grid.results, grid.work, stack=True)
+    assert command(stacked, by_key["N4/seed1"])[3] == "train"
+    assert command(stacked, by_key["none/seed1"])[3] == "local"      # the stack runs teachers only
+    (grid.run_dir(by_key["N4/seed1"]) / "checkpoint").mkdir(parents=True)
+    (grid.run_dir(by_key["N4/seed1"]) / "checkpoint" / "manifest.json").write_text("{}")
+    assert command(grid, by_key["N4/seed1"])[4:6] == ["--resume", str(grid.run_dir(by_key["N4/seed1"]))]
+    with pytest.raises(UserError, match="N1/seed1/goals.jsonl, which is missing"):
+        command(grid, by_key["N1-offline/seed1"])
+    (grid.run_dir(by_key["N1/seed1"])).mkdir(parents=True)
+    (grid.run_dir(by_key["N1/seed1"]) / "goals.jsonl").write_text("")
+    offline = command(grid, by_key["N1-offline/seed1"])
+    assert offline[offline.index("--from-goals") + 1] == str(grid.run_dir(by_key["N1/seed1"]))
+    assert "--set=seed=1" in offline

@@ -86,7 +86,7 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     summary = json.loads((results / "rising" / "seed0" / "summary.json").read_text())
     assert summary["sustained_90"]["episode"] == 20 and summary["sustained_90"]["env_steps"] == 2000
     assert summary["auc_episodes"] == pytest.approx(auc([0, 10, 20, 30, 40], [0.0, 0.5, 0.95, 0.92, 1.0]))
-    report = write_report(results)
+    report = write_report(results, compare=[("rising", "flaky")])
     numbers = json.loads((results / "report.json").read_text())
     rising_stats = numbers["rising"]
     assert rising_stats["final_success"] == {"mean": 1.0, "low": 1.0, "high": 1.0, "n": 5}
@@ -94,7 +94,11 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     assert rising_stats["student_intern_gap"]["mean"] == pytest.approx(0.2)
     assert numbers["flaky"]["sustained_reached"] == 4 and numbers["flaky"]["sustained_episode"] is None
     assert numbers["flaky"]["final_success"]["mean"] == pytest.approx((0.6 + 4 * 0.91) / 5)
+    difference = numbers["differences"]["rising - flaky"]
+    assert difference["seeds"] == [0, 1, 2, 3, 4]
+    assert difference["final_success"]["mean"] == pytest.approx(1.0 - (0.6 + 4 * 0.91) / 5)
     table = report.read_text()
+    assert "| rising - flaky | 5 |" in table
     assert "| rising | 5 | 1.00 [1.00, 1.00] |" in table and "4/5 seeds reach it" in table
     assert table.index("| rising") < table.index("| flaky")                # the spec's order
     for name in ("success_vs_episodes.png", "success_vs_env_steps.png", "success_vs_wall_s.png",
