@@ -15,6 +15,8 @@ Killed at any moment (Ctrl-C, ``kill -9``: the cells die with the runner), a rer
 
 Offline-intern cells wait for their source cell (same seed), whose run folder they replay.
 A failed cell is reported with its log and the others go on; the exit status is then 1.
+A result or run folder made with another config than the spec's now (an edited spec) is
+an error naming it, before anything runs: results of two configs never mix.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mtasp.config.base import save_config
+from mtasp.config.base import read_file, save_config, to_dict
 from mtasp.errors import UserError
 from mtasp.experiment.results import SUMMARY, collect
 from mtasp.experiment.spec import Cell, ExperimentSpec, cells
@@ -96,10 +98,24 @@ def finished_run(run_dir: Path) -> bool:
     return any(int(float(row["episode"])) >= episodes for row in read_table(run_dir, "eval"))
 
 
+def check_configs(grid: Grid) -> None:
+    """A :class:`UserError` naming the first result or run folder whose config is not its cell's."""
+    for cell in cells(grid.spec):
+        if cell.config is None:
+            continue  # an offline cell's config is its source run's, made offline
+        expected = to_dict(cell.config)
+        for folder in (grid.result_dir(cell), grid.run_dir(cell)):
+            path = folder / "config.yaml"
+            if path.is_file() and read_file(path) != expected:
+                raise UserError(f"{path} is not the config the spec gives cell {cell.key} now (was the spec "
+                                f"edited?); move {folder} away to run the cell again with the new config")
+
+
 def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
     """Run every unfinished cell, ``jobs`` at a time; 0 if all finished, 1 if some failed."""
     from tqdm import tqdm
 
+    check_configs(grid)
     todo = [cell for cell in cells(grid.spec) if not grid.done(cell)]
     total = len(cells(grid.spec))
     bar = tqdm(total=total, initial=total - len(todo), unit="cell", desc=grid.spec.name, disable=not progress)

@@ -252,7 +252,7 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
     # run), so curves are comparable.
     eval_seeds = evaluation_seeds(config)
     folder = LocalRunFolder(out_dir, config, task, resume, tensorboard) if out_dir is not None else None
-    state = folder.start(learner) if folder is not None else LoopState()
+    state = folder.start(learner) if folder is not None else LoopState()  # a resume restores the learner
     if state.rng_state:
         rng.bit_generator.state = state.rng_state
     actors, replay = _Actors(learner), _replay_episodes(config)

@@ -79,3 +79,18 @@ def test_the_runner_builds_each_cells_command(tmp_path: Path) -> None:
     offline = command(grid, by_key["N1-offline/seed1"])
     assert offline[offline.index("--from-goals") + 1] == str(grid.run_dir(by_key["N1/seed1"]))
     assert "--set=seed=1" in offline
+
+
+def test_results_of_another_config_are_refused_by_name(tmp_path: Path) -> None:
+    from mtasp.config.base import save_config
+    from mtasp.experiment.runner import Grid, check_configs
+
+    spec = load_spec(_write(tmp_path))
+    grid = Grid(spec, tmp_path / "results", tmp_path / "work")
+    cell = {c.key: c for c in cells(spec)}["N4/seed1"]
+    grid.result_dir(cell).mkdir(parents=True)
+    save_config(cell.config, grid.result_dir(cell) / "config.yaml")
+    check_configs(grid)                                   # the same config: fine
+    edited = load_spec(_write(tmp_path, set=["buffer.hindsight=future"]))
+    with pytest.raises(UserError, match=r"results/N4/seed1/config.yaml is not the config the spec gives"):
+        check_configs(Grid(edited, grid.results, grid.work))
