@@ -22,7 +22,7 @@ from mtasp.trial.turn import Mode
 
 _STREAMS = {"train": 1, "actor": 2}
 # The first entropy word of the evaluation goals' seed sequence with ``curriculum.eval_seed``
-# ("eval" in ASCII): a namespace apart from every training seed path.
+# ("eval" in ASCII): it keeps that sequence apart from the training ones, which start with the seed.
 EVALUATION_NAMESPACE = 0x6576616C
 
 
@@ -55,9 +55,10 @@ def derive_seed(*path: int) -> int:
 def evaluation_seeds(config: MTASPConfig) -> np.ndarray:
     """The evaluation start-state/goal seeds, the same set every round; ``run_algorithm1`` uses them too.
 
-    With ``curriculum.eval_seed`` set, they come from their own namespace (the entropy
-    ``[EVALUATION_NAMESPACE, eval_seed]``, which no training seed path starts with), so they are
-    the same whatever the run's ``seed``; otherwise from a child stream of ``seed``.
+    With ``curriculum.eval_seed`` set, they come from a seed sequence of their own (entropy
+    ``[EVALUATION_NAMESPACE, eval_seed]``; every training stream derives from the run's
+    ``seed`` instead), so they are the same whatever the run's ``seed`` or config; otherwise
+    from a child stream of ``seed``.
     """
     c = config.curriculum
     if c.eval_seed is not None:

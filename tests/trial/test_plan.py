@@ -47,3 +47,20 @@ def test_evaluation_rounds_reuse_the_same_goals_and_follow_eval_every():
     assert [p.seed for p in first] == [p.seed for p in later]
     assert {p.agent for p in first} == {"student", "intern"}
     assert all(p.mode == "eval" and p.episode_trials == config.curriculum.eval_episodes for p in first)
+
+
+def test_an_evaluation_seed_gives_every_run_seed_the_same_goals() -> None:
+    from mtasp.config import MTASPConfig, load_config
+    from mtasp.trial.plan import evaluation_seeds
+
+    def seeds(*overrides: str) -> list[int]:
+        config = load_config(MTASPConfig, None, ["curriculum.eval_episodes=5", *overrides])
+        return evaluation_seeds(config).tolist()
+
+    assert seeds("seed=1", "curriculum.eval_seed=9") == seeds("seed=2", "curriculum.eval_seed=9")
+    assert seeds("seed=1", "curriculum.eval_seed=9") != seeds("seed=1", "curriculum.eval_seed=10")
+    assert seeds("seed=1") != seeds("seed=2")           # without it: derived from the run's seed, as before
+    assert seeds("seed=9", "curriculum.eval_seed=9") != seeds("seed=9")
+    # more goals extend the set: a run with 100 evaluation goals holds the 5 of a shorter one
+    longer = seeds("curriculum.eval_seed=9", "curriculum.eval_episodes=100")
+    assert seeds("curriculum.eval_seed=9") == longer[:5]
