@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--run-dir is required (the run folder to write)")
     if config.curriculum.mode != "teachers" and not config.replay.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
-                        "no-curriculum baseline in-process (mtasp.learning.loop, --baseline no_curriculum)")
+                        "no-curriculum baseline in process (mtasp local --baseline no_curriculum)")
     run_id = args.run_id or new_run_id()
     prepare_run_dir(args.run_dir, args.overwrite)
     write_run_files(args.run_dir, config, run_id)
