@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                help="a results folder (RESULTS/CONFIG/seedK/summary.json)")
     report_parser.add_argument("--out", type=Path, help="where to write the report (default: RESULTS)")
     report_parser.add_argument("--compare", action="append", default=[], metavar="A:B",
-                               help="also tabulate A - B (final success, AUC), paired by seed (repeatable)")
+                               help="also tabulate A - B (final success, AUC), paired by seed; "
+                                    "NAME.intern is config NAME's live intern (repeatable)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -95,19 +95,31 @@ def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
 
 
 def paired_differences(groups: dict[str, Cells], pairs: list[tuple[str, str]]) -> dict[str, dict]:
-    """For each (A, B): the mean difference A - B over the seeds both have, with its CI."""
+    """For each (A, B): the mean difference A - B over the seeds both have, with its CI.
+
+    ``NAME.intern`` stands for the live intern of config NAME (e.g. ``N1-offline:N1.intern``).
+    """
     out = {}
     for a, b in pairs:
-        for name in (a, b):
-            if name not in groups:
-                raise UserError(f"--compare {a}:{b}: no config '{name}' in the results; configs: "
-                                f"{', '.join(groups)}")
-        left = {s["seed"]: s for s, _, _ in groups[a]}
-        right = {s["seed"]: s for s, _, _ in groups[b]}
+        left, right = _side(groups, a, f"{a}:{b}"), _side(groups, b, f"{a}:{b}")
         seeds = sorted(set(left) & set(right))
         out[f"{a} - {b}"] = {"seeds": seeds, **{key: mean_ci([left[k][key] - right[k][key] for k in seeds])
                                                 for key in ("final_success", "auc_episodes")}}
     return out
+
+
+def _side(groups: dict[str, Cells], name: str, pair: str) -> dict[int, dict[str, float]]:
+    """Seed -> final success and AUC of config ``name`` (or of its intern, ``NAME.intern``)."""
+    config, intern = (name.removesuffix(".intern"), True) if name.endswith(".intern") else (name, False)
+    if config not in groups:
+        raise UserError(f"--compare {pair}: no config '{config}' in the results; "
+                        f"configs: {', '.join(groups)}")
+    prefix = "intern_" if intern else ""
+    try:
+        return {s["seed"]: {key: s[prefix + key] for key in ("final_success", "auc_episodes")}
+                for s, _, _ in groups[config]}
+    except KeyError:
+        raise UserError(f"--compare {pair}: config '{config}' has no intern") from None
 
 
 def differences_table(differences: dict[str, dict]) -> str:

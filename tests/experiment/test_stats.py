@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mtasp.errors import UserError
 from mtasp.experiment.report import write_report
 from mtasp.experiment.results import collect, read_results
 from mtasp.experiment.spec import Cell, GridConfig
@@ -86,7 +87,7 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     summary = json.loads((results / "rising" / "seed0" / "summary.json").read_text())
     assert summary["sustained_90"]["episode"] == 20 and summary["sustained_90"]["env_steps"] == 2000
     assert summary["auc_episodes"] == pytest.approx(auc([0, 10, 20, 30, 40], [0.0, 0.5, 0.95, 0.92, 1.0]))
-    report = write_report(results, compare=[("rising", "flaky")])
+    report = write_report(results, compare=[("rising", "flaky"), ("rising.intern", "rising")])
     numbers = json.loads((results / "report.json").read_text())
     rising_stats = numbers["rising"]
     assert rising_stats["final_success"] == {"mean": 1.0, "low": 1.0, "high": 1.0, "n": 5}
@@ -97,6 +98,10 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     difference = numbers["differences"]["rising - flaky"]
     assert difference["seeds"] == [0, 1, 2, 3, 4]
     assert difference["final_success"]["mean"] == pytest.approx(1.0 - (0.6 + 4 * 0.91) / 5)
+    gap = numbers["differences"]["rising.intern - rising"]["final_success"]
+    assert (gap["mean"], gap["low"], gap["high"]) == pytest.approx((-0.2, -0.2, -0.2))
+    with pytest.raises(UserError, match="config 'flaky' has no intern"):
+        write_report(results, compare=[("flaky.intern", "rising")])
     table = report.read_text()
     assert "| rising - flaky | 5 |" in table
     assert "| rising | 5 | 1.00 [1.00, 1.00] |" in table and "4/5 seeds reach it" in table
