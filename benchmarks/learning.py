@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mtasp.config import MTASPConfig, load_config
+from mtasp.config.run import load_run_config
 
 CONFIGS = {  # label -> overrides; every one sets 4 goals per episode
     "1 teacher": ["curriculum.mode=teachers", "curriculum.n_teachers=1", "curriculum.goals_per_teacher=4"],
@@ -51,7 +51,8 @@ def run_one(label: str, seed: int, args: argparse.Namespace) -> list[dict]:
                  f"curriculum.student_step_budget={args.student_steps}",
                  f"curriculum.eval_every={args.eval_every}", f"curriculum.eval_episodes={args.eval_episodes}",
                  *CONFIGS[label], *args.set]
-    config = load_config(MTASPConfig, None, overrides)
+    # a checkpoint at the end only: a timing run pays for no resume it will never make
+    config = load_run_config(None, None, [*overrides, "checkpoint.every=100000"])
     out = Path(args.out) / "runs" / f"{label.replace(' ', '-')}-seed{seed}"
     rows = run_algorithm1(config, out_dir=out).rows
     print(f"done: {label}, seed {seed}: success {rows[-1]['success_rate']:.2f} at "
