@@ -7,6 +7,7 @@ The folder is what the other commands read: ``mtasp plot`` draws its success pan
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -98,7 +99,9 @@ def test_a_killed_local_run_resumes_from_its_checkpoint_exactly(tmp_path: Path) 
     with pytest.raises(KeyboardInterrupt):
         run_algorithm1(config, task=_KilledTask(die_at=2 * 8 + 4 + 2), out_dir=killed, tensorboard=False)
     assert [int(r["episode"]) for r in read_table(killed, "metrics")] == [1, 2]
+    assert json.loads((killed / "checkpoint" / "manifest.json").read_text())["episode"] == 2
     run_algorithm1(config, task=ToyTask(), out_dir=killed, resume=True, tensorboard=False)
+    assert [entry["from_episode"] for entry in json.loads((killed / "run.json").read_text())["resumed"]] == [2]
 
     def table(run: Path, name: str) -> list[dict]:
         with (run / f"{name}.csv").open() as handle:
