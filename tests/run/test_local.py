@@ -101,7 +101,8 @@ def test_a_killed_local_run_resumes_from_its_checkpoint_exactly(tmp_path: Path) 
     assert [int(r["episode"]) for r in read_table(killed, "metrics")] == [1, 2]
     assert json.loads((killed / "checkpoint" / "manifest.json").read_text())["episode"] == 2
     run_algorithm1(config, task=ToyTask(), out_dir=killed, resume=True, tensorboard=False)
-    assert [entry["from_episode"] for entry in json.loads((killed / "run.json").read_text())["resumed"]] == [2]
+    resumed = json.loads((killed / "run.json").read_text())["resumed"]
+    assert [entry["from_episode"] for entry in resumed] == [2]
 
     def table(run: Path, name: str) -> list[dict]:
         with (run / f"{name}.csv").open() as handle:
