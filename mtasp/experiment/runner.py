@@ -126,9 +126,14 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
                 todo.remove(cell)
                 if finished_run(grid.run_dir(cell)):
                     _finish(grid, cell, 0, bar)
-                else:
+                    continue
+                try:
                     process = _start(grid, cell)
-                    running[process.pid] = (cell, process)
+                except UserError as error:  # e.g. an offline cell's source folder is gone: the others go on
+                    grid.failed[cell.key] = str(error)
+                    bar.update(1)
+                    continue
+                running[process.pid] = (cell, process)
             bar.set_postfix_str(" ".join(cell.key for cell, _ in running.values()), refresh=True)
             if running:
                 _reap(grid, running, bar)
