@@ -2,10 +2,11 @@
 
 Writes next to the cell results (``RESULTS/``):
 
-* ``report.md``: one row per config: seeds, final success, AUC of the success curve over
-  episodes, the budget to *sustained* 90% on the episode, total-env-step (teacher plus
-  student) and wall-time axes, final goal coverage, the intern's final success and the
-  student-intern gap (paired by seed), and the budget spent by the end on every axis. Each
+* ``report.md``: the grid's total CPU time, then one row per config: seeds, final success,
+  AUC of the success curve over episodes, the budget to *sustained* 90% on the episode,
+  total-env-step (teacher plus student) and wall-time axes, final goal coverage, the
+  intern's final success and the student-intern gap (paired by seed), the budget spent by
+  the end on every axis, and the CPU time of the config's cells. Each
   estimate is the mean over seeds with its 95% bootstrap CI (:mod:`mtasp.experiment.stats`).
   A budget to sustained 90% is given only where every seed sustains 90%; otherwise the table
   says how many did.
@@ -64,6 +65,7 @@ def config_stats(group: Cells) -> dict[str, Any]:
         stats[f"sustained_{axis}"] = mean_ci([r[axis] for r in reached]) if len(reached) == len(summaries) \
             else None
         stats[f"final_{axis}"] = mean_ci([s["final_budget"][axis] or 0.0 for s in summaries])
+    stats["cpu_s_total"] = sum(s.get("cpu_s") or 0.0 for s in summaries)
     if all("intern_final_success" in s for s in summaries):
         stats["intern_final_success"] = mean_ci([s["intern_final_success"] for s in summaries])
         stats["student_intern_gap"] = mean_ci([s["final_success"] - s["intern_final_success"]
@@ -79,7 +81,7 @@ def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
     """The report's table (see the module docstring)."""
     head = ("| config | seeds | final success | AUC (episodes) | episodes to sustained 90% "
             "| env steps to sustained 90% | wall s to sustained 90% | final coverage | intern final success "
-            "| student - intern | episodes | env steps | wall s |")
+            "| student - intern | episodes | env steps | wall s | CPU s (all seeds) |")
     lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
     for name, s in groups.items():
         n = len(s["seeds"])
@@ -90,7 +92,7 @@ def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
             _cell(s["final_coverage"]), _cell(s.get("intern_final_success")),
             _cell(s.get("student_intern_gap")),
             f"{s['final_episode'].mean:.0f}", f"{s['final_env_steps'].mean:.0f}",
-            f"{s['final_wall_s'].mean:.0f} |"]))
+            f"{s['final_wall_s'].mean:.0f}", f"{s['cpu_s_total']:.0f} |"]))
     return "\n".join(lines) + "\n"
 
 
@@ -214,7 +216,9 @@ def write_report(results: Path, out: Path | None = None,
     out.mkdir(parents=True, exist_ok=True)
     groups = by_config(found)
     numbers = {name: config_stats(group) for name, group in groups.items()}
-    text = ["# Results\n", f"{len(found)} cells from `{results}`; mean over seeds [95% bootstrap CI].\n",
+    cpu = sum(stats["cpu_s_total"] for stats in numbers.values())
+    text = ["# Results\n", f"{len(found)} cells from `{results}`; mean over seeds [95% bootstrap CI]. "
+            f"Compute: {cpu / 3600:.2f} CPU hours in all (the in-process cells' own CPU time).\n",
             markdown_table(numbers)]
     if compare:
         differences = paired_differences(groups, compare)

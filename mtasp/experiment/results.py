@@ -30,7 +30,7 @@ from mtasp.run.metrics import BUDGET_AXES, read_table
 SUMMARY = "summary.json"
 THRESHOLD = 0.9
 METRICS_COLUMNS = ("episode", "trials", "goals_proposed", "coverage", "goal_validity", "student_success",
-                   "intern_success", "wall_s")
+                   "intern_success", "wall_s", "cpu_s")
 
 
 def eval_rows(run_dir: Path) -> list[dict[str, float]]:
@@ -66,6 +66,7 @@ def summarize(cell: Cell, rows: list[dict[str, float]], metrics: list[dict[str, 
         "teachers": grid.teachers,
         "baseline": grid.baseline, "offline_from": grid.offline_from,
         "final_budget": {axis: rows[-1].get(axis) for axis in BUDGET_AXES},
+        "cpu_s": rows[-1].get("cpu_s"),  # in-process runs: the CPU time the cell used
         "final_success": success[-1], "auc_episodes": auc(episodes, success),
         f"sustained_{int(THRESHOLD * 100)}": (None if index is None else
                                               {axis: rows[index].get(axis) for axis in BUDGET_AXES}),

@@ -74,6 +74,7 @@ class TrainerState:
     last_eval: dict[str, float] = field(default_factory=dict)
     action_versions: dict[str, int] = field(default_factory=dict)
     loop_rng: dict[str, Any] = field(default_factory=dict)  # mtasp local: the loop's goal/seed generator
+    cpu_s: float = 0.0                                 # mtasp local: the process's CPU time so far
 
 
 @dataclass(frozen=True)

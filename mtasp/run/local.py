@@ -8,7 +8,8 @@
   goal with its index, a no-curriculum random goal with teacher -1), one ``metrics.csv`` row,
   and every ``checkpoint.every`` episodes the checkpoint, in the trainer's format
   (:mod:`mtasp.run.checkpoint`; the loop's own generator rides in ``TrainerState.loop_rng``);
-* after each evaluation: one ``eval.csv`` row, with the budget axes (:func:`budget_axes`);
+* after each evaluation: one ``eval.csv`` row, with the budget axes (:func:`budget_axes`) and
+  ``cpu_s``, the CPU time the run has used (what a grid of runs costs, whatever the load);
 * TensorBoard scalars of both tables, and ``plot.png`` at the end.
 
 So ``mtasp plot``, ``mtasp eval`` and ``mtasp train --from-goals`` work on a local run as on a
@@ -26,6 +27,7 @@ from collections import defaultdict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from time import process_time
 from typing import Any
 
 import numpy as np
@@ -69,6 +71,7 @@ class LocalRunFolder:
         self._teacher_goals: dict[int, list[np.ndarray]] = defaultdict(list)
         self._records = 0
         self._checkpointed = -1
+        self._cpu_start = process_time()
 
     def start(self, learner: MTASPLearner) -> LoopState:
         """Open the folder (a new one, or a resumed one cut back to its checkpoint)."""
@@ -93,11 +96,15 @@ class LocalRunFolder:
             self.metrics.restore(point.rows)
         self._records = state.goal_records
         self._checkpointed = state.episode if restored else -1
+        self._cpu_start = process_time() - state.cpu_s  # a resumed run counts the CPU its checkpoint had
         return LoopState(state.episode, state.wall_s, dict(state.loop_rng),
                          [r.goal for r in kept if r.valid], _last_losses(point.rows if point else {}))
 
     def evaluation(self, row: Mapping[str, float | int]) -> None:
-        self.metrics.add("eval", dict(row))
+        self.metrics.add("eval", {**row, "cpu_s": self.cpu_s()})
+
+    def cpu_s(self) -> float:
+        return process_time() - self._cpu_start
 
     def episode_done(self, episodes_trained: int, rollouts: list[Rollout], losses: Mapping[str, float],
                      learner: MTASPLearner, rng: np.random.Generator, wall_s: float) -> None:
@@ -119,7 +126,8 @@ class LocalRunFolder:
     def save(self, learner: MTASPLearner, episodes_trained: int, rng: np.random.Generator,
              wall_s: float) -> None:
         state = TrainerState(episode=episodes_trained, wall_s=wall_s, goal_records=self._records,
-                             goal_bytes=self.goals.size(), loop_rng=rng.bit_generator.state)
+                             goal_bytes=self.goals.size(), loop_rng=rng.bit_generator.state,
+                             cpu_s=self.cpu_s())
         save_checkpoint(self.run_dir, learner, state, self.checkpoint.replay_last)
         self._checkpointed = episodes_trained
 
@@ -154,7 +162,7 @@ class LocalRunFolder:
             row["intern_success"] = _mean([r.intern_success for r in valid if r.intern is not None])
         row["env_steps"] = sum(p.steps for r in rollouts for p in (r.teacher, r.student, r.intern)
                                if p is not None)
-        row["wall_s"] = wall_s
+        row["wall_s"], row["cpu_s"] = wall_s, self.cpu_s()
         row.update({f"budget/{key}": value for key, value in budget_axes(learner.counters).items()})
         row.update({f"loss/{key}": value for key, value in sorted(losses.items())})
         return row

@@ -62,7 +62,7 @@ def _fake_run(folder: Path, success: list[float], intern: list[float] | None = N
     log = MetricsLog(folder, tensorboard=False)
     for i, rate in enumerate(success):
         row = {"episode": 10 * i, "goals_proposed": 160 * i, "env_steps": 1000 * i, "wall_s": 2.0 * i,
-               "success_rate": rate, "goal_coverage": 0.01 * i}
+               "cpu_s": 180.0 * i, "success_rate": rate, "goal_coverage": 0.01 * i}
         if intern is not None:
             row["intern_success_rate"] = intern[i]
         log.add("eval", row)
@@ -103,6 +103,7 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     with pytest.raises(UserError, match="config 'flaky' has no intern"):
         write_report(results, compare=[("flaky.intern", "rising")])
     table = report.read_text()
+    assert "Compute: 2.00 CPU hours" in table                           # 10 cells of 4 x 180 CPU s
     assert "| rising - flaky | 5 |" in table
     assert "| rising | 5 | 1.00 [1.00, 1.00] |" in table and "4/5 seeds reach it" in table
     assert table.index("| rising") < table.index("| flaky")                # the spec's order

@@ -40,6 +40,8 @@ def test_local_run_writes_the_standard_run_folder(tmp_path: Path) -> None:
     assert [int(row["episode"]) for row in evals] == [0, 1, 2]
     assert all(row["success_rate"] != "" and row["intern_success_rate"] != "" for row in evals)
     assert set(BUDGET_AXES) <= set(evals[0])
+    cpu = [float(row["cpu_s"]) for row in evals]
+    assert cpu[0] > 0 and cpu == sorted(cpu)
     last = evals[-1]
     assert int(last["goals_proposed"]) == 2 * 4          # 2 episodes of N * m = 4 goals
     assert int(last["env_steps"]) == int(last["student_env_steps"]) + int(last["teacher_env_steps"])
@@ -106,7 +108,8 @@ def test_a_killed_local_run_resumes_from_its_checkpoint_exactly(tmp_path: Path) 
 
     def table(run: Path, name: str) -> list[dict]:
         with (run / f"{name}.csv").open() as handle:
-            return [{k: v for k, v in row.items() if "wall" not in k} for row in csv.DictReader(handle)]
+            return [{k: v for k, v in row.items() if "wall" not in k and "cpu" not in k}
+                    for row in csv.DictReader(handle)]
 
     for name in ("eval", "metrics"):
         assert table(killed, name) == table(tmp_path / "whole", name)
