@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from mtasp.run.metrics import read_table
 from mtasp.stack.processes import die_with_parent
 
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+PROGRESS_S = 1.0  # how often the progress bar shows the running cells' episodes
 
 
 @dataclass
@@ -134,7 +136,6 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
                     bar.update(1)
                     continue
                 running[process.pid] = (cell, process)
-            bar.set_postfix_str(" ".join(cell.key for cell, _ in running.values()), refresh=True)
             if running:
                 _reap(grid, running, bar)
     except KeyboardInterrupt:
@@ -177,13 +178,32 @@ def _start(grid: Grid, cell: Cell) -> subprocess.Popen:
 
 
 def _reap(grid: Grid, running: dict[int, tuple[Cell, subprocess.Popen]], bar) -> None:
-    """Wait for one cell's process to exit, and finish it."""
-    pid, status = os.wait()
+    """Wait for one cell's process to exit, and finish it; meanwhile show each running cell's episode."""
+    while True:
+        pid, status = os.waitpid(-1, os.WNOHANG)
+        if pid:
+            break
+        bar.set_postfix_str(" ".join(f"{cell.key} {_episodes(grid.run_dir(cell))}/{_planned(cell)}"
+                                     for cell, _ in running.values()), refresh=True)
+        time.sleep(PROGRESS_S)  # a display refresh, not a synchronisation: exits are polled above
     if pid not in running:
         return
     cell, process = running.pop(pid)
     process.returncode = os.waitstatus_to_exitcode(status)
     _finish(grid, cell, process.returncode, bar)
+
+
+def _episodes(run_dir: Path) -> int:
+    """Episodes a running cell has trained so far (its metrics.csv rows)."""
+    try:
+        with (run_dir / "metrics.csv").open("rb") as handle:
+            return max(sum(1 for _ in handle) - 1, 0)
+    except OSError:
+        return 0
+
+
+def _planned(cell: Cell) -> str:
+    return str(cell.config.curriculum.episodes) if cell.config is not None else "?"
 
 
 def _finish(grid: Grid, cell: Cell, code: int, bar) -> None:
