@@ -10,8 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mtasp.errors import UserError
+
+if TYPE_CHECKING:
+    from mtasp.experiment.runner import Grid
+    from mtasp.experiment.spec import Cell
 
 SUBCOMMANDS = {"run": "run a spec's grid (resumable: finished cells are skipped, killed ones resumed)",
                "report": "tables (mean, 95% bootstrap CI) and plots of a results folder"}
@@ -87,7 +92,7 @@ def run_spec(args: argparse.Namespace) -> int:
     return code
 
 
-def _dry_run_line(grid, cell) -> str:
+def _dry_run_line(grid: Grid, cell: Cell) -> str:
     """A cell's state and the command it would run (an offline cell waits for its source's goals)."""
     from mtasp.experiment.runner import command
 

@@ -25,9 +25,13 @@ import io
 import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 from mtasp.atomic import atomic_write
 from mtasp.errors import UserError
@@ -193,7 +197,7 @@ def plot_coverage(groups: dict[str, Cells], out: Path) -> None:
     _save(figure, ax, out)
 
 
-def _save(figure, ax, out: Path) -> None:
+def _save(figure: Figure, ax: Axes, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     ax.grid(alpha=0.3)

@@ -27,6 +27,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mtasp.config.base import read_file, save_config, to_dict
 from mtasp.errors import UserError
@@ -34,6 +35,9 @@ from mtasp.experiment.results import SUMMARY, collect
 from mtasp.experiment.spec import Cell, ExperimentSpec, cells
 from mtasp.run.metrics import read_table
 from mtasp.stack.processes import die_with_parent
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 PROGRESS_S = 1.0  # how often the progress bar shows the running cells' episodes
@@ -65,7 +69,8 @@ class Grid:
 def command(grid: Grid, cell: Cell) -> list[str]:
     """The command line of ``cell``: a fresh start, or a resume from its checkpoint."""
     run_dir = grid.run_dir(cell)
-    stack = grid.stack and cell.grid.kind == "train" and cell.config.curriculum.mode == "teachers"
+    stack = (grid.stack and cell.grid.kind == "train" and cell.config is not None
+             and cell.config.curriculum.mode == "teachers")
     tool = [sys.executable, "-m", "mtasp", "train" if stack else "local"]
     quiet = ["--no-progress"] if stack else ["--quiet"]
     if (run_dir / "checkpoint" / "manifest.json").is_file():
@@ -150,7 +155,7 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
 
 def _ready(grid: Grid, todo: list[Cell], running: dict, jobs: int) -> list[Cell]:
     """Cells to start now: up to the free job slots, offline cells only once their source is done."""
-    ready = []
+    ready: list[Cell] = []
     busy = {cell.key for cell, _ in running.values()} | {cell.key for cell in todo}
     for cell in todo:
         if len(running) + len(ready) >= jobs:
@@ -177,7 +182,7 @@ def _start(grid: Grid, cell: Cell) -> subprocess.Popen:
                                 env={**os.environ, **CHILD_ENV}, preexec_fn=die_with_parent)
 
 
-def _reap(grid: Grid, running: dict[int, tuple[Cell, subprocess.Popen]], bar) -> None:
+def _reap(grid: Grid, running: dict[int, tuple[Cell, subprocess.Popen]], bar: tqdm) -> None:
     """Wait for one cell's process to exit, and finish it; meanwhile show each running cell's episode."""
     while True:
         pid, status = os.waitpid(-1, os.WNOHANG)
@@ -206,7 +211,7 @@ def _planned(cell: Cell) -> str:
     return str(cell.config.curriculum.episodes) if cell.config is not None else "?"
 
 
-def _finish(grid: Grid, cell: Cell, code: int, bar) -> None:
+def _finish(grid: Grid, cell: Cell, code: int, bar: tqdm) -> None:
     if code == 0:
         try:
             collect(cell, grid.run_dir(cell), grid.result_dir(cell))

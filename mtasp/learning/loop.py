@@ -28,16 +28,19 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
 from mtasp.config.algorithm import CurriculumConfig, MTASPConfig
 from mtasp.learning.learner import MTASPLearner, teacher_name
 from mtasp.learning.maps import pack_map
-from mtasp.learning.policy import Policy
+from mtasp.learning.policy import Actor, Policy
 from mtasp.learning.rewards import RewardTable
+from mtasp.run.goal_dataset import GoalRecord
 from mtasp.run.local import LocalRunFolder, LoopState
 from mtasp.run.metrics import budget_axes
 from mtasp.tasks.base import GoalTask, StartState, TaskObservation
@@ -46,6 +49,7 @@ from mtasp.trial.rollout import Phase, Rollout
 from mtasp.trial.turn import Role, TurnConfig, TurnMachine, TurnOutcome
 
 BASELINES = ("mtasp", "single_teacher", "no_curriculum")
+ConfigT = TypeVar("ConfigT", bound=MTASPConfig)  # an MTASPConfig or a RunConfig: a baseline keeps the type
 
 
 # --------------------------------------------------------------------------- actor side
@@ -81,7 +85,7 @@ def _packed_maps(observations: list[TaskObservation]) -> np.ndarray | None:
     return pack_map(np.stack(present))
 
 
-def run_turn(task: GoalTask, turn: TurnConfig, policies: dict[str, Policy], explore_sigma: float,
+def run_turn(task: GoalTask, turn: TurnConfig, policies: Mapping[str, Actor], explore_sigma: float,
              rng: np.random.Generator) -> tuple[TurnOutcome, dict[Role, Phase]]:
     """Play one turn with ``policies`` (role -> Policy); the outcome and each role's phase."""
     machine = TurnMachine(task, turn)
@@ -139,7 +143,7 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
         intern_success=outcome.success.get("intern", False))
 
 
-def evaluate(task: GoalTask, policy: Policy, episodes: int, steps: int, seeds: np.ndarray) -> float:
+def evaluate(task: GoalTask, policy: Actor, episodes: int, steps: int, seeds: np.ndarray) -> float:
     """Success rate of ``policy`` (no exploration) on random goals: successes / ``episodes``."""
     successes = 0
     role = "student"
@@ -153,7 +157,7 @@ def evaluate(task: GoalTask, policy: Policy, episodes: int, steps: int, seeds: n
 # --------------------------------------------------------------------------- the loop
 
 
-def baseline_config(config: MTASPConfig, baseline: str) -> MTASPConfig:
+def baseline_config(config: ConfigT, baseline: str) -> ConfigT:
     """``config`` turned into one of :data:`BASELINES`, keeping N * m goals per episode."""
     c = config.curriculum
     if baseline == "mtasp":
@@ -196,7 +200,7 @@ class _Actors:
 
 def _play_episode(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int,
                   rng: np.random.Generator, goals: list[np.ndarray],
-                  replay: list[list] | None = None) -> list[Rollout]:
+                  replay: list[list[GoalRecord]] | None = None) -> list[Rollout]:
     """The episode's rollouts, observed by the learner; ``replay``: the recorded episodes' goals."""
     c, p = config.curriculum, actors.policies
     recorded = replay[episode] if replay is not None else None
@@ -244,7 +248,9 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
     if task.spec.name != config.task:
         raise ValueError(f"task: the config names '{config.task}' but the task given is '{task.spec.name}'")
     # The learner takes the algorithm alone, as the trainer's does (a RunConfig also has services).
-    algorithm = config.algorithm() if hasattr(config, "algorithm") else config
+    from mtasp.config.run import RunConfig
+
+    algorithm = config.algorithm() if isinstance(config, RunConfig) else config
     learner = MTASPLearner(task.spec, algorithm, success_fn=task.is_success)
     play_seeds, _ = np.random.SeedSequence(config.seed).spawn(2)
     rng = np.random.default_rng(play_seeds)
@@ -284,10 +290,11 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
     return RunResult(config, rows, learner)
 
 
-def _replay_episodes(config: MTASPConfig) -> list[list] | None:
+def _replay_episodes(config: MTASPConfig) -> list[list[GoalRecord]] | None:
     """The recorded goals an offline run replays (``replay.goals`` of a RunConfig), or None."""
-    replay = getattr(config, "replay", None)
-    if replay is None or not replay.goals:
+    from mtasp.config.run import RunConfig
+
+    if not isinstance(config, RunConfig) or not config.replay.goals:
         return None
     from mtasp.intern.offline import load_replay
 

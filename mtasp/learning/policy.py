@@ -8,6 +8,8 @@ actor can report the policy lag of every action it takes.
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 import torch
 
@@ -84,6 +86,14 @@ class Policy:
         self.version = int(meta.get("version", 0))
 
 
+class Actor(Protocol):
+    """What plays a role in a turn: :class:`Policy`, or :class:`RandomPolicy`."""
+
+    version: int
+
+    def act(self, obs: TaskObservation, explore_sigma: float, rng: np.random.Generator) -> np.ndarray: ...
+
+
 class RandomPolicy:
     """Uniformly random actions within the task's bounds: the floor every learned policy must beat.
 
@@ -99,6 +109,9 @@ class RandomPolicy:
     def __init__(self, spec: TaskSpec, rng: np.random.Generator) -> None:
         self.spec, self.rng = spec, rng
 
-    def act(self, obs: TaskObservation, explore_sigma: float, rng: np.random.Generator | None) -> np.ndarray:
+    def act(self, obs: TaskObservation | None, explore_sigma: float,
+            rng: np.random.Generator | None) -> np.ndarray:
         action = self.spec.action
+        if action.low is None or action.high is None:
+            raise ValueError(f"{self.spec.name}: a random policy needs bounded actions")
         return self.rng.uniform(action.low, action.high).astype(action.dtype)

@@ -93,7 +93,10 @@ class LocalRunFolder:
             if record.valid:
                 self._teacher_goals[record.teacher].append(record.goal)
         if point is not None:
-            self.metrics.restore(point.rows)
+            kept_rows: dict[str, list[dict[str, float | int | str]]] = {
+                table: [{key: value for key, value in row.items()} for row in rows]
+                for table, rows in point.rows.items()}
+            self.metrics.restore(kept_rows)
         self._records = state.goal_records
         self._checkpointed = state.episode if restored else -1
         self._cpu_start = process_time() - state.cpu_s  # a resumed run counts the CPU its checkpoint had
@@ -126,7 +129,7 @@ class LocalRunFolder:
     def save(self, learner: MTASPLearner, episodes_trained: int, rng: np.random.Generator,
              wall_s: float) -> None:
         state = TrainerState(episode=episodes_trained, wall_s=wall_s, goal_records=self._records,
-                             goal_bytes=self.goals.size(), loop_rng=rng.bit_generator.state,
+                             goal_bytes=self.goals.size(), loop_rng=dict(rng.bit_generator.state),
                              cpu_s=self.cpu_s())
         save_checkpoint(self.run_dir, learner, state, self.checkpoint.replay_last)
         self._checkpointed = episodes_trained

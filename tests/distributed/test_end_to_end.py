@@ -76,7 +76,8 @@ def test_the_run_folder_has_config_metrics_plot_weights_and_goals(finished_run: 
     assert [int(r["goals_proposed"]) for r in evals] == [e * TEACHERS * GOALS for e in (0, 2, 3)]
     for r in evals:
         assert int(r["env_steps"]) == int(r["student_env_steps"]) + int(r["teacher_env_steps"])
-    assert int(evals[-1]["student_updates"]) > 0 and int(evals[0]["teacher_updates"]) == 0
+    assert int(evals[-1]["student_updates"]) > 0
+    assert int(evals[0]["teacher_updates"]) == 0
 
     from mtasp.run.goal_dataset import read_goal_dataset
 

@@ -31,10 +31,12 @@ def test_cells_keep_n_times_m_and_the_seed(tmp_path: Path) -> None:
     by_key = {cell.key: cell for cell in grid}
     n4 = by_key["N4/seed2"].config
     assert (n4.curriculum.n_teachers, n4.curriculum.goals_per_teacher, n4.seed) == (4, 4, 2)
-    assert n4.buffer.hindsight == "none" and n4.torch_threads == 1
+    assert n4.buffer.hindsight == "none"
+    assert n4.torch_threads == 1
     none = by_key["none/seed1"].config.curriculum
     assert (none.mode, none.n_teachers * none.goals_per_teacher) == ("none", 16)
-    assert by_key["N1-offline/seed2"].config is None and by_key["N1-offline/seed2"].source_key == "N1/seed2"
+    assert by_key["N1-offline/seed2"].config is None
+    assert by_key["N1-offline/seed2"].source_key == "N1/seed2"
 
 
 @pytest.mark.parametrize(("changes", "message"), [
@@ -62,7 +64,8 @@ def test_the_runner_builds_each_cells_command(tmp_path: Path) -> None:
     by_key = {cell.key: cell for cell in cells(spec)}
     grid = Grid(spec, tmp_path / "results", tmp_path / "work")
     fresh = command(grid, by_key["N4/seed1"])
-    assert fresh[2:4] == ["mtasp", "local"] and "--overwrite" in fresh
+    assert fresh[2:4] == ["mtasp", "local"]
+    assert "--overwrite" in fresh
     config_file = Path(fresh[fresh.index("--config") + 1])
     assert yaml.safe_load(config_file.read_text())["curriculum"]["n_teachers"] == 4
     assert command(grid, by_key["random/seed1"])[-2:] == ["--baseline", "random_policy"]
@@ -72,7 +75,7 @@ def test_the_runner_builds_each_cells_command(tmp_path: Path) -> None:
     (grid.run_dir(by_key["N4/seed1"]) / "checkpoint").mkdir(parents=True)
     (grid.run_dir(by_key["N4/seed1"]) / "checkpoint" / "manifest.json").write_text("{}")
     assert command(grid, by_key["N4/seed1"])[4:6] == ["--resume", str(grid.run_dir(by_key["N4/seed1"]))]
-    with pytest.raises(UserError, match="N1/seed1/goals.jsonl, which is missing"):
+    with pytest.raises(UserError, match=r"N1/seed1/goals\.jsonl, which is missing"):
         command(grid, by_key["N1-offline/seed1"])
     (grid.run_dir(by_key["N1/seed1"])).mkdir(parents=True)
     (grid.run_dir(by_key["N1/seed1"]) / "goals.jsonl").write_text("")

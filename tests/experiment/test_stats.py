@@ -28,7 +28,8 @@ def test_the_bootstrap_interval_of_a_mean_matches_the_normal_theory() -> None:
 
 def test_identical_seeds_give_a_zero_width_interval_and_no_seed_none() -> None:
     assert (mean_ci([0.9] * 5).low, mean_ci([0.9] * 5).high) == (0.9, 0.9)
-    assert mean_ci([]).n == 0 and mean_ci([]).format() == "-"
+    assert mean_ci([]).n == 0
+    assert mean_ci([]).format() == "-"
 
 
 def test_auc_is_the_mean_success_over_the_budget_range() -> None:
@@ -46,9 +47,10 @@ def test_sustained_is_the_first_evaluation_after_which_success_never_drops_below
 
 
 def test_curves_on_different_budgets_meet_on_a_grid_that_stops_at_the_shortest() -> None:
-    same_x, (mean, low, high) = aggregate([(np.array([0, 10]), np.array([0.0, 1.0])),
+    same_x, (mean, _low, _high) = aggregate([(np.array([0, 10]), np.array([0.0, 1.0])),
                                            (np.array([0, 10]), np.array([0.0, 0.5]))])
-    assert list(same_x) == [0, 10] and mean.tolist() == [0.0, 0.75]
+    assert list(same_x) == [0, 10]
+    assert mean.tolist() == [0.0, 0.75]
     grid, (mean, _, _) = aggregate([(np.array([0, 100]), np.array([0.0, 1.0])),
                                     (np.array([0, 50]), np.array([0.0, 1.0]))], points=3)
     assert grid.tolist() == [0.0, 25.0, 50.0]
@@ -85,7 +87,8 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
         collect(Cell(flaky, seed, None, order=1), run, results / "flaky" / f"seed{seed}")
     assert len(read_results(results)) == 10
     summary = json.loads((results / "rising" / "seed0" / "summary.json").read_text())
-    assert summary["sustained_90"]["episode"] == 20 and summary["sustained_90"]["env_steps"] == 2000
+    assert summary["sustained_90"]["episode"] == 20
+    assert summary["sustained_90"]["env_steps"] == 2000
     assert summary["auc_episodes"] == pytest.approx(auc([0, 10, 20, 30, 40], [0.0, 0.5, 0.95, 0.92, 1.0]))
     report = write_report(results, compare=[("rising", "flaky"), ("rising.intern", "rising")])
     numbers = json.loads((results / "report.json").read_text())
@@ -93,7 +96,8 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     assert rising_stats["final_success"] == {"mean": 1.0, "low": 1.0, "high": 1.0, "n": 5}
     assert rising_stats["sustained_episode"]["mean"] == 20
     assert rising_stats["student_intern_gap"]["mean"] == pytest.approx(0.2)
-    assert numbers["flaky"]["sustained_reached"] == 4 and numbers["flaky"]["sustained_episode"] is None
+    assert numbers["flaky"]["sustained_reached"] == 4
+    assert numbers["flaky"]["sustained_episode"] is None
     assert numbers["flaky"]["final_success"]["mean"] == pytest.approx((0.6 + 4 * 0.91) / 5)
     difference = numbers["differences"]["rising - flaky"]
     assert difference["seeds"] == [0, 1, 2, 3, 4]
@@ -105,7 +109,8 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     table = report.read_text()
     assert "Compute: 2.00 CPU hours" in table                           # 10 cells of 4 x 180 CPU s
     assert "| rising - flaky | 5 |" in table
-    assert "| rising | 5 | 1.00 [1.00, 1.00] |" in table and "4/5 seeds reach it" in table
+    assert "| rising | 5 | 1.00 [1.00, 1.00] |" in table
+    assert "4/5 seeds reach it" in table
     assert table.index("| rising") < table.index("| flaky")                # the spec's order
     for name in ("success_vs_episodes.png", "success_vs_env_steps.png", "success_vs_wall_s.png",
                  "coverage_vs_goals.png"):

@@ -41,11 +41,13 @@ def test_local_run_writes_the_standard_run_folder(tmp_path: Path) -> None:
     assert all(row["success_rate"] != "" and row["intern_success_rate"] != "" for row in evals)
     assert set(BUDGET_AXES) <= set(evals[0])
     cpu = [float(row["cpu_s"]) for row in evals]
-    assert cpu[0] > 0 and cpu == sorted(cpu)
+    assert cpu[0] > 0
+    assert cpu == sorted(cpu)
     last = evals[-1]
     assert int(last["goals_proposed"]) == 2 * 4          # 2 episodes of N * m = 4 goals
     assert int(last["env_steps"]) == int(last["student_env_steps"]) + int(last["teacher_env_steps"])
-    assert int(last["student_updates"]) == 2 * 4 and int(last["teacher_updates"]) > 0
+    assert int(last["student_updates"]) == 2 * 4
+    assert int(last["teacher_updates"]) > 0
     assert [int(row["episode"]) for row in metrics] == [1, 2]
     assert "coverage_teacher_1" in metrics[0]
     goals = read_goal_dataset(run)
@@ -66,7 +68,8 @@ def test_random_policy_is_one_evaluation_without_training(tmp_path: Path) -> Non
     assert main(["local", "--preset", "fetch-reach-quick", "--run-dir", str(run),
                  "--baseline", "random_policy", *FETCH]) == 0
     (row,) = read_table(run, "eval")
-    assert int(row["episode"]) == 0 and int(row["env_steps"]) == 0
+    assert int(row["episode"]) == 0
+    assert int(row["env_steps"]) == 0
     assert 0.0 <= float(row["success_rate"]) <= 1.0
     assert not (run / "checkpoint").exists()
 
@@ -75,7 +78,8 @@ def test_the_random_policy_draws_from_its_own_generator_not_the_goals() -> None:
     policy = RandomPolicy(ToyTask().spec, np.random.default_rng(1))
     # evaluate() hands each turn a generator seeded like its goal: the actions must not follow it
     first, second = (policy.act(None, 0.0, np.random.default_rng(7)) for _ in range(2))
-    assert not np.array_equal(first, second) and np.all(np.abs(first) <= 1.0)
+    assert not np.array_equal(first, second)
+    assert np.all(np.abs(first) <= 1.0)
 
 
 class _KilledTask(ToyTask):
