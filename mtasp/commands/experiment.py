@@ -35,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             "stack (mtasp train) instead of in process; baselines always run in process")
     run_parser.add_argument("--only", action="append", default=[], metavar="CONFIG",
                             help="run only this config (repeatable)")
-    run_parser.add_argument("--dry-run", action="store_true", help="print each cell's state and command")
+    run_parser.add_argument("--dry-run", action="store_true", help="print each cell's state and command "
+                            "(writes the cells' config files, runs nothing)")
     run_parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     report_parser = sub.add_parser("report", help=SUBCOMMANDS["report"], description=SUBCOMMANDS["report"])
     report_parser.add_argument("results", type=Path,
