@@ -148,48 +148,95 @@ class AnnouncementFollower:
 
 
 async def race(work: Awaitable[T], error: asyncio.Future, timeout_s: float | None = None) -> T:
-    """``work``'s result, unless ``error`` resolves first (-> UserError) or time runs out."""
+    """``work``'s result, unless ``error`` resolves first (-> UserError) or time runs out.
+
+    ``work`` never outlives the race: cancelled with it (Ctrl-C, a dead service), it is
+    cancelled too, so no orphan task ends later with an exception that no one reads.
+    """
     task = asyncio.ensure_future(work)
-    done, _ = await asyncio.wait({task, error}, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
-    if task in done:
-        return task.result()
-    task.cancel()
+    try:
+        done, _ = await asyncio.wait({task, error}, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
+        if task in done:
+            return task.result()
+        if error in done:
+            raise UserError(error.result())
+        raise TimeoutError
+    finally:
+        await cancel_and_wait(task)
+
+
+async def cancel_and_wait(task: asyncio.Future) -> None:
+    """Cancel ``task`` if it still runs and wait for it to finish (its outcome is dropped)."""
+    if not task.done():
+        task.cancel()
     await asyncio.gather(task, return_exceptions=True)
-    if error in done:
-        raise UserError(error.result())
-    raise TimeoutError
 
 
 class TrialWatcher:
-    """One ``WatchTrials`` stream; resolves a future per trial when it ends."""
+    """One ``WatchTrials`` stream; resolves a future per trial when it ends.
+
+    When the stream dies (it ends, or the SDK re-raises a gRPC error), every pending
+    future fails, and so does every later :meth:`expect`: no trial waits for an end that
+    cannot come. :meth:`close` cancels the pending futures instead (the SDK's stream ends
+    cleanly when cancelled: that is not a lost orchestrator).
+    """
+
+    LOST = "lost the orchestrator while trials were running"
 
     def __init__(self, controller: Any) -> None:
         self.controller = controller
         self._ended: dict[str, asyncio.Future] = {}
         self._task: asyncio.Task | None = None
+        self._dead: str | None = None   # why the stream stopped, once it has
+        self._closing = False
 
     def start(self) -> None:
         self._task = asyncio.create_task(self._watch())
 
     def expect(self, trial_id: str) -> asyncio.Future:
         future = asyncio.get_running_loop().create_future()
-        self._ended[trial_id] = future
+        if self._dead is not None:
+            future.set_exception(UserError(self._dead))
+        else:
+            self._ended[trial_id] = future
         return future
 
+    def forget(self, trial_id: str) -> None:
+        """Stop expecting ``trial_id`` (its start failed); its future is cancelled."""
+        future = self._ended.pop(trial_id, None)
+        if future is not None:
+            future.cancel()
+
     async def _watch(self) -> None:
-        async for info in self.controller.watch_trials(trial_state_filters=[cogment.TrialState.ENDED],
-                                                       full_info=True):
-            future = self._ended.pop(info.trial_id, None)
-            if future is not None and not future.done():
-                future.set_result(info)
-        for future in self._ended.values():  # the stream ended: the orchestrator went away
-            if not future.done():
-                future.set_exception(UserError("lost the orchestrator while trials were running"))
+        reason = self.LOST
+        try:
+            async for info in self.controller.watch_trials(trial_state_filters=[cogment.TrialState.ENDED],
+                                                           full_info=True):
+                future = self._ended.pop(info.trial_id, None)
+                if future is not None and not future.done():
+                    future.set_result(info)
+        except (grpc.aio.AioRpcError, cogment.CogmentError) as error:
+            reason = f"{self.LOST} (the trial watch failed: {error})"
+        finally:
+            self._stop(None if self._closing else reason)
+
+    def _stop(self, reason: str | None) -> None:
+        """Resolve every pending future: failed with ``reason``, or cancelled when closing."""
+        self._dead = reason or "the trial watcher is closed"
+        pending, self._ended = self._ended, {}
+        for future in pending.values():
+            if future.done():
+                continue
+            if reason is None:
+                future.cancel()
+            else:
+                future.set_exception(UserError(reason))
 
     async def close(self) -> None:
+        self._closing = True
         if self._task is not None:
-            self._task.cancel()
-            await asyncio.gather(self._task, return_exceptions=True)
+            await cancel_and_wait(self._task)
+        self._stop(None)
 
 
 class Launcher:
@@ -274,18 +321,26 @@ class Launcher:
             while True:
                 if batch:
                     await race(self._run_trials(batch, watcher, announcement), follower.error)
-                lost_task = asyncio.ensure_future(self._reports.lost_among(set(attempts)))
-                await asyncio.wait({done_task, lost_task}, return_when=asyncio.FIRST_COMPLETED)
-                if done_task.done():
-                    lost_task.cancel()
+                lost = await self._lost_before(done_task, attempts)
+                if lost is None:
                     return done_task.result()
-                batch = await self._retry(lost_task.result(), attempts)
+                batch = await self._retry(lost, attempts)
         except TimeoutError:
             limit = self.config.launcher.publish_timeout_s
             raise UserError(f"the trainer did not report the trials of episode {plans[0].episode} within "
                             f"{limit:.0f} s (see the trainer's log)") from None
         finally:
-            done_task.cancel()
+            await cancel_and_wait(done_task)
+
+    async def _lost_before(self, done: asyncio.Future,
+                           attempts: dict[str, tuple[TrialPlan, int]]) -> list[LostTrial] | None:
+        """The trials of ``attempts`` the trainer reports lost, or None once ``done`` is first."""
+        lost = asyncio.ensure_future(self._reports.lost_among(set(attempts)))
+        try:
+            await asyncio.wait({done, lost}, return_when=asyncio.FIRST_COMPLETED)
+            return None if done.done() else lost.result()
+        finally:
+            await cancel_and_wait(lost)
 
     async def _retry(self, lost: list[LostTrial],
                      attempts: dict[str, tuple[TrialPlan, int]]) -> list[TrialPlan]:
@@ -354,8 +409,13 @@ class Launcher:
             trial_id = await self.controller.start_trial(trial_id_requested=plan.trial_id,
                                                          trial_params=params)
         except grpc.aio.AioRpcError as error:
+            watcher.forget(plan.trial_id)
             raise UserError(f"the orchestrator refused trial {plan.trial_id}: {error.details()}") from None
+        except BaseException:
+            watcher.forget(plan.trial_id)
+            raise
         if trial_id != plan.trial_id:
+            watcher.forget(plan.trial_id)
             raise UserError(f"the orchestrator did not start trial {plan.trial_id} (is the id already used?)")
         self._in_flight.add(trial_id)
         self.stats.trials_started += 1

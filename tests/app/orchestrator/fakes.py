@@ -1,0 +1,70 @@
+"""Fakes of the Cogment SDK objects the launcher talks to: no processes, no sockets.
+
+They behave as the SDK 2.10.1 does where it matters: ``watch_trials`` swallows its own
+cancellation and ends cleanly (``cogment/control.py``), and re-raises every gRPC error
+but UNAVAILABLE.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from dataclasses import dataclass, field
+from typing import Any
+
+import grpc
+
+
+class FakeRpcError(grpc.aio.AioRpcError):
+    """A gRPC error as the SDK re-raises it."""
+
+    def __init__(self, code: grpc.StatusCode = grpc.StatusCode.INTERNAL, details: str = "boom") -> None:
+        super().__init__(code, grpc.aio.Metadata(), grpc.aio.Metadata(), details)
+
+
+@dataclass
+class EndedInfo:
+    trial_id: str
+    tick_id: int = 4
+
+
+@dataclass
+class FakeController:
+    """A lifecycle endpoint: ``start_trial`` records, ``end(id)`` ends a trial on the watch stream."""
+
+    started: list[str] = field(default_factory=list)
+    terminated: list[str] = field(default_factory=list)
+    refuse: set[str] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self.events: asyncio.Queue = asyncio.Queue()
+
+    async def start_trial(self, trial_id_requested: str, trial_params: Any) -> str:
+        if trial_id_requested in self.refuse:
+            raise FakeRpcError(grpc.StatusCode.ALREADY_EXISTS, "already used")
+        self.started.append(trial_id_requested)
+        return trial_id_requested
+
+    async def terminate_trial(self, ids: list[str], hard: bool = False) -> None:
+        self.terminated += ids
+
+    def end(self, trial_id: str, tick_id: int = 4) -> None:
+        self.events.put_nowait(EndedInfo(trial_id, tick_id))
+
+    def stop_stream(self) -> None:
+        """The stream ends cleanly (what the SDK does on UNAVAILABLE)."""
+        self.events.put_nowait(None)
+
+    def fail_stream(self, error: BaseException) -> None:
+        self.events.put_nowait(error)
+
+    async def watch_trials(self, trial_state_filters: Any = (), full_info: bool = False):
+        try:
+            while True:
+                event = await self.events.get()
+                if event is None:
+                    return
+                if isinstance(event, BaseException):
+                    raise event
+                yield event
+        except asyncio.CancelledError:  # as the SDK: a cancelled watch ends cleanly
+            return
