@@ -9,8 +9,7 @@ import pytest
 from mtasp.app.orchestrator.launcher import TrialWatcher, race
 
 from mtasp.errors import UserError
-
-from .fakes import FakeController, FakeRpcError
+from tests.helpers.fakes import FakeController, FakeRpcError
 
 
 def run(coroutine, timeout_s: float = 5.0):

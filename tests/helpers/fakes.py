@@ -68,3 +68,49 @@ class FakeController:
                 yield event
         except asyncio.CancelledError:  # as the SDK: a cancelled watch ends cleanly
             return
+
+
+@dataclass
+class ModelInfo:
+    iteration: int
+    properties: dict[str, str]
+
+
+class FakeRegistry:
+    """A model registry in memory: ``publish_model`` versions, ``iteration_updates`` follows them.
+
+    ``iteration_updates`` yields the latest version first (if any), then every new one, as
+    the SDK's ``ModelRegistry.iteration_updates`` does; ``break_stream(model, error)`` ends
+    the model's followers with ``error``.
+    """
+
+    def __init__(self) -> None:
+        self.versions: dict[str, list[ModelInfo]] = {}
+        self._followers: dict[str, list[asyncio.Queue]] = {}
+
+    async def get_model_info(self, model: str) -> ModelInfo | None:
+        versions = self.versions.get(model)
+        return versions[-1] if versions else None
+
+    async def publish_model(self, model: str, data: bytes, properties: dict[str, str]) -> ModelInfo:
+        versions = self.versions.setdefault(model, [])
+        info = ModelInfo(len(versions) + 1, dict(properties))
+        versions.append(info)
+        for queue in self._followers.get(model, []):
+            queue.put_nowait(info)
+        return info
+
+    def break_stream(self, model: str, error: BaseException) -> None:
+        for queue in self._followers.get(model, []):
+            queue.put_nowait(error)
+
+    async def iteration_updates(self, model: str):
+        queue: asyncio.Queue = asyncio.Queue()
+        self._followers.setdefault(model, []).append(queue)
+        if self.versions.get(model):
+            queue.put_nowait(self.versions[model][-1])
+        while True:
+            event = await queue.get()
+            if isinstance(event, BaseException):
+                raise event
+            yield event
