@@ -4,12 +4,16 @@
 (the trainer service builds them from datalog samples) and runs Algorithm 1's learning side:
 
 * a training trial's teacher goal goes to the goal dataset at once (crash-safe);
-* once all ``N * m`` trials of episode ``e`` are in, their rollouts go to the
+* once all ``N * m`` trials of episode ``e`` are in (:class:`~mtasp.run.gating.EpisodeGate`
+  says when), their rollouts go to the
   :class:`~mtasp.learning.learner.MTASPLearner` in trial order (so the replay contents do
   not depend on arrival order), the TD3 and BC updates run on a worker thread, one row
   goes to ``metrics.csv``, and every agent's weights are published with an
   :class:`~mtasp.sdk.model_sync.Announcement` for episode ``e + 1``;
 * once all trials of an evaluation round are in, one row goes to ``eval.csv``;
+* actors report the policy version of every action; its lag behind the weights last
+  *published* (not the learner's live versions, which an update bumps before publishing)
+  goes to ``metrics.csv``;
 * a failed trial is announced at once (the launcher stops the run with its error);
 * a lost trial (hard-ended by the orchestrator: a service went away) is reported in the
   trial report (:mod:`mtasp.trial.reports`) for the launcher to retry;
@@ -35,6 +39,7 @@ from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
 from mtasp.learning.learner import MTASPLearner, teacher_name
 from mtasp.run.checkpoint import DIR_NAME, TrainerState, load_checkpoint, save_checkpoint
+from mtasp.run.gating import EpisodeGate, TrainedEpisode
 from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
 from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
 from mtasp.run.metrics import MetricsLog, budget_axes
@@ -44,9 +49,8 @@ from mtasp.sdk.context import Offload
 from mtasp.sdk.model_sync import Announcement
 from mtasp.tasks.base import GoalTask
 from mtasp.tasks.catalog import make_task
-from mtasp.trial.plan import evaluation_due, evaluation_trials
 from mtasp.trial.record import TrialRecord
-from mtasp.trial.reports import LostTrial, TrialReport, evaluation_key
+from mtasp.trial.reports import LostTrial, TrialReport
 from mtasp.trial.rollout import Rollout
 from mtasp.trial.turn import Role
 
@@ -85,7 +89,6 @@ class TrainerCore:
         self.errors: list[str] = []
         self.last_eval: dict[str, float] = {}
         self.action_versions: dict[str, int] = {}  # agent -> newest policy version seen in its actions
-        self._pending: dict[tuple[str, int, str], list[TrialRecord]] = defaultdict(list)
         self._teacher_goals: dict[int, list[np.ndarray]] = defaultdict(list)
         self._lags: list[int] = []
         self._learner_thread = Offload(1, "learner")
@@ -94,11 +97,11 @@ class TrainerCore:
         self.episode = state.episode        # episodes trained, checkpointed (if due) and published
         self._checkpointed = state.episode if restored else -1
         self._goal_records = state.goal_records
-        self._ready: tuple[int, dict[str, float]] | None = None  # trained, waiting for its evaluation
         # episodes trained -> the budget spent by then: an evaluation row of round e reports it
         self._budgets: dict[int, dict[str, int]] = {self.episode: budget_axes(self.learner.counters)}
-        self._eval_agents = sorted({plan.agent for plan in evaluation_trials(config, "", 0)})
         self.trial_report = TrialReport()
+        self.gate = EpisodeGate(config, self.trial_report.evaluated)
+        self._published_versions: dict[str, int] = {}  # agent -> learner version last announced
         self.last_checkpoint: dict[str, float | int | bool] = {}
         if point is not None:
             self._restore(state, point.goals, point.rows)
@@ -132,7 +135,7 @@ class TrainerCore:
     async def close(self) -> None:
         """Write the final weights, the stats and the plot; release everything."""
         try:
-            if self._ready is None and self._checkpointed != self.episode:  # checkpoint.every > 1
+            if self.gate.ready is None and self._checkpointed != self.episode:  # checkpoint.every > 1
                 await self._learner_thread(self._save_checkpoint, self._trainer_state())
             self._write_stats()
             if self.metrics.rows["metrics"] or self.metrics.rows["eval"]:
@@ -159,13 +162,9 @@ class TrainerCore:
             self.action_versions[agent] = max(self.action_versions.get(agent, 0), version)
         if record.mode == "train":
             self._record_goal(record)
-        key = (record.mode, record.episode, record.agent)
-        bucket = self._pending[key]
-        bucket.append(record)
-        if len(bucket) < record.episode_trials:
+        bucket = self.gate.add(record)
+        if bucket is None:
             return
-        del self._pending[key]
-        bucket.sort(key=lambda r: r.trial_index)
         if record.mode in ("train", "replay"):  # replay: an offline run's episode (--from-goals)
             await self._finish_episode(record.episode, bucket)
         elif record.mode == "eval":
@@ -209,8 +208,8 @@ class TrainerCore:
         return agents
 
     def _policy_lags(self, record: TrialRecord) -> list[int]:
-        """How many learner versions behind the latest each acting policy of ``record`` was."""
-        versions = self.learner.versions()
+        """How many versions behind the last published weights each acting policy of ``record`` was."""
+        versions = self._published_versions
         return [versions[agent] - version for agent, version in self._acting_agents(record).items()
                 if agent in versions]
 
@@ -235,7 +234,7 @@ class TrainerCore:
         self.metrics.add("metrics", row)
         summary: dict[str, float] = {key: row[key] for key in ("coverage", "goal_validity", "student_success")
                                      if key in row}
-        self._ready = (episode + 1, summary)
+        self.gate.trained(TrainedEpisode(episode + 1, summary))
         await self._commit_ready()
         self._episode_started = time.perf_counter()
         log.info("episode %d: %d trials, coverage %.3f, student success on teacher goals %.2f",
@@ -248,14 +247,10 @@ class TrainerCore:
         trials; waiting for it makes every checkpoint hold whole rounds, and makes the
         announcement of ``e + 1`` the launcher's sign that everything of ``e`` is in.
         """
-        if self._ready is None:
+        ready = self.gate.take_ready()
+        if ready is None:
             return
-        episode, summary = self._ready
-        evaluated = self.trial_report.evaluated
-        if evaluation_due(self.config, episode - 1) and any(
-                evaluation_key(episode - 1, agent) not in evaluated for agent in self._eval_agents):
-            return
-        self._ready = None
+        episode, summary = ready.episodes_trained, ready.summary
         self.episode = episode
         every, last = self.config.checkpoint.every, self.config.curriculum.episodes
         if episode % every == 0 or episode >= last:
@@ -307,7 +302,7 @@ class TrainerCore:
         key = "success_rate" if agent == "student" else f"{agent}_success_rate"
         rate = float(np.mean(successes))
         self.last_eval[key] = rate
-        self.trial_report.evaluated.append(evaluation_key(episodes_trained, agent))
+        self.gate.round_evaluated(episodes_trained, agent)
         budget = self._budgets.get(episodes_trained, {})
         for old in [e for e in self._budgets if e < episodes_trained]:
             del self._budgets[old]
@@ -322,11 +317,14 @@ class TrainerCore:
     # ------------------------------------------------------------------ publishing and saving
 
     async def _publish(self, episode: int, summary: dict[str, float] | None = None, error: str = "") -> None:
-        weights = await self._learner_thread(self._weights)
-        await self.publish(weights, Announcement(episode, self.learner.versions(), summary or {}, error))
+        weights, versions = await self._learner_thread(self._weights)
+        await self.publish(weights, Announcement(episode, versions, summary or {}, error))
+        self._published_versions = versions
 
-    def _weights(self) -> dict[str, bytes]:
-        return {agent: self.learner.policy_bytes(agent) for agent in self.learner.agent_names}
+    def _weights(self) -> tuple[dict[str, bytes], dict[str, int]]:
+        """Every agent's weights and the learner versions they are (taken together, on the learner thread)."""
+        return ({agent: self.learner.policy_bytes(agent) for agent in self.learner.agent_names},
+                self.learner.versions())
 
     def _trainer_state(self) -> TrainerState:
         """The bookkeeping a checkpoint of episode ``self.episode`` holds (taken on the event loop)."""
@@ -348,7 +346,7 @@ class TrainerCore:
         stats = {**dict(sorted(self.stats.items())), "errors": self.errors,
                  "learner_versions": self.learner.versions(), "action_versions": self.action_versions,
                  "checkpoint": self.last_checkpoint, "lost": [vars(t) for t in self.trial_report.lost],
-                 "pending": {f"{m}/{e}/{a}": len(b) for (m, e, a), b in self._pending.items()}}
+                 "pending": self.gate.pending()}
         atomic_write(self.run_dir / STATS_FILE, (json.dumps(stats, indent=2) + "\n").encode())
 
 

@@ -1,0 +1,128 @@
+"""The trainer core with a fake publisher and a toy task: no processes, no Cogment."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from mtasp.config.run import load_run_config
+from mtasp.learning.loop import run_turn
+from mtasp.learning.rewards import RewardTable
+from mtasp.run.core import TrainerCore
+from mtasp.sdk.model_sync import Announcement
+from mtasp.tasks.base import StartState
+from mtasp.trial.plan import evaluation_trials, training_trials
+from mtasp.trial.record import TrialRecord
+from mtasp.trial.rollout import Rollout
+from mtasp.trial.turn import TurnConfig, TurnOutcome
+from tests.learning.toy import ToyTask
+
+
+class Wander:
+    """A policy with a version: random actions."""
+
+    def __init__(self, version: int) -> None:
+        self.version = version
+
+    def act(self, observation, explore_sigma, rng) -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, 2).astype(np.float32)
+
+
+def run_config(**sets):
+    overrides = ["curriculum.n_teachers=1", "curriculum.goals_per_teacher=2", "curriculum.episodes=3",
+                 "curriculum.eval_every=1", "curriculum.eval_episodes=2", "curriculum.teacher_steps=4",
+                 "curriculum.student_steps=4", "td3.batch_size=4", "curriculum.student_updates_per_episode=2",
+                 "curriculum.teacher_updates_per_goal=1", "curriculum.demo_batch_size=4",
+                 *(f"{key}={value}" for key, value in sets.items())]
+    return load_run_config("fetch-reach-quick", overrides=overrides)
+
+
+def train_record(task: ToyTask, config, plan, versions: dict[str, int]) -> TrialRecord:
+    """A training trial as the trainer's datalog rebuilds it, played by wandering policies."""
+    c = config.curriculum
+    turn = TurnConfig("train", plan.seed, c.teacher_steps, c.student_steps,
+                      rewards=RewardTable.from_config(c, task.spec), teacher_index=plan.teacher_index)
+    policies = {"teacher": Wander(versions[f"teacher/{plan.teacher_index}"]),
+                "student": Wander(versions["student"])}
+    outcome, phases = run_turn(task, turn, policies, 0.0, np.random.default_rng(plan.seed))
+    rollout = Rollout(episode=plan.episode, teacher_index=plan.teacher_index, start_state=outcome.start_state,
+                      goal=outcome.goal, goal_valid=outcome.goal_valid, invalid_reason=outcome.invalid_reason,
+                      teacher=phases.get("teacher"), student=phases.get("student"),
+                      student_success=outcome.success.get("student", False))
+    return TrialRecord(plan.trial_id, "train", plan.episode, plan.index, plan.episode_trials, "student",
+                       samples=10, outcome=outcome, rollout=rollout,
+                       policy_versions={"teacher": policies["teacher"].version,
+                                        "student": policies["student"].version})
+
+
+def eval_record(plan, student_version: int, success: bool = True) -> TrialRecord:
+    outcome = TurnOutcome("eval", -1, StartState("toy-point", b""), ("student",), steps={"student": 3},
+                          success={"student": success})
+    return TrialRecord(plan.trial_id, "eval", plan.episode, plan.index, plan.episode_trials, plan.agent,
+                       samples=5, outcome=outcome, rollout=None, policy_versions={"student": student_version})
+
+
+class Published(list):
+    async def __call__(self, weights, announcement: Announcement) -> None:
+        self.append(announcement)
+
+
+def test_the_policy_lag_counts_from_the_published_weights_not_the_learners_live_versions(tmp_path: Path):
+    # An evaluation trial of episode 0 ends while episode 0's update runs on the learner
+    # thread: the learner's versions are already bumped, but nothing new is published yet.
+    # The trial acted on the latest published weights, so its lag is 0.
+    async def main():
+        config, task, published = run_config(), ToyTask(), Published()
+        core = TrainerCore(config, tmp_path, published, task=task, tensorboard=False)
+        await core.start()
+        versions = published[-1].versions
+        updating, release = asyncio.Event(), threading.Event()
+        loop, update = asyncio.get_running_loop(), core.learner.update
+
+        def slow_update():
+            losses = update()  # bumps the versions
+            loop.call_soon_threadsafe(updating.set)
+            release.wait(10)
+            return losses
+
+        core.learner.update = slow_update
+        evaluation = evaluation_trials(config, "r1", 0)
+        for plan in training_trials(config, "r1", 0)[:-1]:
+            await core.record(train_record(task, config, plan, versions))
+        last = training_trials(config, "r1", 0)[-1]
+        finishing = asyncio.create_task(core.record(train_record(task, config, last, versions)))
+        await updating.wait()
+        await core.record(eval_record(evaluation[0], versions["student"]))
+        release.set()
+        await finishing
+        row = core.metrics.rows["metrics"][-1]
+        await core.close()
+        return row
+
+    row = asyncio.run(asyncio.wait_for(main(), 60))
+    assert row["policy_lag_max"] == 0 and row["policy_lag_mean"] == 0.0
+
+
+def test_an_episode_is_announced_once_its_training_and_evaluation_rounds_are_in(tmp_path: Path):
+    async def main():
+        config, task, published = run_config(), ToyTask(), Published()
+        core = TrainerCore(config, tmp_path, published, task=task, tensorboard=False)
+        await core.start()
+        versions = published[-1].versions
+        for plan in training_trials(config, "r1", 0):
+            await core.record(train_record(task, config, plan, versions))
+        trained_only = [a.episode for a in published]
+        for plan in evaluation_trials(config, "r1", 0):
+            await core.record(eval_record(plan, versions["student"]))
+        await core.close()
+        return trained_only, published, core
+
+    trained_only, published, core = asyncio.run(asyncio.wait_for(main(), 60))
+    assert trained_only == [0]                     # the evaluation round of episode 0 was not in
+    assert [a.episode for a in published] == [0, 1]
+    assert published[-1].versions["student"] > published[0].versions["student"]
+    assert "success_rate" in published[-1].summary
+    assert core.episode == 1 and core.trial_report.evaluated == ["0/student"]
