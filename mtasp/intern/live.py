@@ -32,7 +32,6 @@ import asyncio
 import dataclasses
 import json
 import logging
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +42,7 @@ import grpc
 import numpy as np
 from cogment.actor import ActorSession
 
-from mtasp.atomic import atomic_write
+from mtasp.atomic import atomic_write, recover_directory, replace_directory, staging_dir
 from mtasp.config.algorithm import MTASPConfig
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
@@ -163,6 +162,7 @@ class InternLearner:
 
     def resume(self, directory: Path) -> bool:
         """Start from an earlier intern's saved weights in ``directory``, if any (buffers start empty)."""
+        recover_directory(directory)  # a crash in mid-swap: the previous checkpoint comes back
         if not (directory / "learner.json").is_file():
             return False
         self.learner.load(directory)
@@ -214,17 +214,10 @@ class InternLearner:
         await self.thread(self._save, directory)
 
     def _save(self, directory: Path) -> None:
-        staging = directory.with_name(f".{directory.name}.tmp")
-        old = directory.with_name(f".{directory.name}.old")
-        shutil.rmtree(staging, ignore_errors=True)
-        shutil.rmtree(old, ignore_errors=True)
+        """The learner under a temporary name, swapped in whole (:mod:`mtasp.atomic`): a crash keeps one."""
+        staging = staging_dir(directory)
         self.learner.save(staging)
-        if directory.exists():
-            directory.rename(old)
-            staging.rename(directory)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            staging.rename(directory)
+        replace_directory(staging, directory)
 
     def close(self) -> None:
         if self._task is not None:
