@@ -376,10 +376,14 @@ class Launcher:
             return replay_trials(self.config, self.run_id, episode, self._replay)
         return training_trials(self.config, self.run_id, episode)
 
-    def _intern_slot(self, plan: TrialPlan) -> bool:
-        """Whether ``plan`` gets the optional live-intern slot (a training trial, a fresh lease)."""
-        return (plan.mode == "train" and self.run_dir is not None and not self.config.curriculum.train_intern
-                and intern_attached(self.run_dir, self.run_id))
+    async def _intern_slot(self, plan: TrialPlan) -> bool:
+        """Whether ``plan`` gets the optional live-intern slot (a training trial, a fresh lease).
+
+        The lease file is read on a worker thread: a slow disk does not stall the loop.
+        """
+        if plan.mode != "train" or self.run_dir is None or self.config.curriculum.train_intern:
+            return False
+        return await asyncio.to_thread(intern_attached, self.run_dir, self.run_id)
 
     async def _run_trials(self, plans: list[TrialPlan], watcher: TrialWatcher,
                           announcement: Announcement) -> None:
@@ -398,7 +402,7 @@ class Launcher:
             raise _first_user_error(group) from None
 
     async def _run_trial(self, plan: TrialPlan, watcher: TrialWatcher, announcement: Announcement) -> None:
-        intern = self._intern_slot(plan)
+        intern = await self._intern_slot(plan)
         if intern and self.stats.first_intern_episode < 0:
             self.stats.first_intern_episode = plan.episode
         params = trial_parameters(plan, self.config, self.spec, self.run_id, self.endpoints, announcement,

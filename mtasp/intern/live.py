@@ -262,19 +262,29 @@ class LiveIntern:
         self._eval_rows_seen = len(_student_evals(run.run_dir))
         watch = asyncio.create_task(self._watch(context, controller))
         try:
-            while not watch.done():
-                write_lease(run.run_dir, run.run_id)
-                await self._evaluate_new_rows()
-                await asyncio.wait({watch}, timeout=REFRESH_S)
+            await self.hold_lease(watch)
             log.info("the run's orchestrator went away: the run is over")
         finally:
-            release_lease(run.run_dir)
             watch.cancel()
             for task in list(self._joins):
                 task.cancel()
             await asyncio.gather(watch, *self._joins, return_exceptions=True)
             await self._finish()
         return self.stats
+
+    async def hold_lease(self, watch: asyncio.Future) -> None:
+        """Refresh the lease (and score new evaluation rounds) until ``watch`` ends; then release it.
+
+        The lease file is written on a worker thread, so a slow disk never delays a tick.
+        """
+        run = self.run
+        try:
+            while not watch.done():
+                await asyncio.to_thread(write_lease, run.run_dir, run.run_id)
+                await self._evaluate_new_rows()
+                await asyncio.wait({watch}, timeout=REFRESH_S)
+        finally:
+            await asyncio.to_thread(release_lease, run.run_dir)
 
     async def _finish(self) -> None:
         """Score the run's last evaluation round if not done yet; save weights, stats, plot."""

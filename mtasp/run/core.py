@@ -21,6 +21,10 @@
   (:mod:`mtasp.run.checkpoint`); with ``resume`` the core starts from that checkpoint
   (:mod:`mtasp.run.resume`, docs/crash-safety.md).
 
+The trainer is also the trials' datalog server, so nothing here blocks its event loop: the
+learner runs on one worker thread, and every file write (the goal dataset's fsync per trial,
+the metrics tables and TensorBoard, the stats and the plot) on another, in order.
+
 Publishing goes through the ``publish`` callable, so tests can run the core with a fake.
 """
 
@@ -62,7 +66,7 @@ CHECKPOINT_DIR = DIR_NAME
 
 
 class TrainerCore:
-    """One run's learner and bookkeeping. All methods run on one event loop."""
+    """One run's learner and bookkeeping. All methods run on one event loop; blocking work is offloaded."""
 
     def __init__(self, config: RunConfig, run_dir: str | Path, publish: Publish,
                  task: GoalTask | None = None, tensorboard: bool = True, report: Report | None = None,
@@ -92,6 +96,7 @@ class TrainerCore:
         self._teacher_goals: dict[int, list[np.ndarray]] = defaultdict(list)
         self._lags: list[int] = []
         self._learner_thread = Offload(1, "learner")
+        self._io = Offload(1, "trainer-io")  # one thread: the files are written in the order asked
         self._started = time.perf_counter() - state.wall_s
         self._episode_started = time.perf_counter()
         self.episode = state.episode        # episodes trained, checkpointed (if due) and published
@@ -137,13 +142,14 @@ class TrainerCore:
         try:
             if self.gate.ready is None and self._checkpointed != self.episode:  # checkpoint.every > 1
                 await self._learner_thread(self._save_checkpoint, self._trainer_state())
-            self._write_stats()
+            await self._io(self._write_stats)
             if self.metrics.rows["metrics"] or self.metrics.rows["eval"]:
-                plot_run(self.run_dir)
+                await self._io(plot_run, self.run_dir)
         finally:
             self.goals.close()
             self.metrics.close()
             self._learner_thread.close()
+            self._io.close()
 
     # ------------------------------------------------------------------ trials
 
@@ -161,14 +167,14 @@ class TrainerCore:
         for agent, version in self._acting_agents(record).items():
             self.action_versions[agent] = max(self.action_versions.get(agent, 0), version)
         if record.mode == "train":
-            self._record_goal(record)
+            await self._record_goal(record)
         bucket = self.gate.add(record)
         if bucket is None:
             return
         if record.mode in ("train", "replay"):  # replay: an offline run's episode (--from-goals)
             await self._finish_episode(record.episode, bucket)
         elif record.mode == "eval":
-            self._finish_evaluation(record.episode, record.agent, bucket)
+            await self._finish_evaluation(record.episode, record.agent, bucket)
             await self._send_report()
             await self._commit_ready()
 
@@ -213,11 +219,11 @@ class TrainerCore:
         return [versions[agent] - version for agent, version in self._acting_agents(record).items()
                 if agent in versions]
 
-    def _record_goal(self, record: TrialRecord) -> None:
+    async def _record_goal(self, record: TrialRecord) -> None:
         outcome = record.require_outcome()
         if outcome.teacher_index < 0 or outcome.goal is None:
             return
-        self._goal_records += self.goals.append([GoalRecord(
+        self._goal_records += await self._io(self.goals.append, [GoalRecord(
             episode=record.episode, teacher=outcome.teacher_index, trial=record.trial_id,
             start_state=outcome.start_state, goal=outcome.goal, valid=outcome.goal_valid,
             reason=outcome.invalid_reason, student_success=outcome.success.get("student", False))])
@@ -231,7 +237,7 @@ class TrainerCore:
         self.stats["episodes"] = episode + 1
         self._budgets[episode + 1] = budget_axes(self.learner.counters)
         row = self._episode_row(episode + 1, records, losses)
-        self.metrics.add("metrics", row)
+        await self._io(self.metrics.add, "metrics", row)
         summary: dict[str, float] = {key: row[key] for key in ("coverage", "goal_validity", "student_success")
                                      if key in row}
         self.gate.trained(TrainedEpisode(episode + 1, summary))
@@ -297,20 +303,20 @@ class TrainerCore:
         row.update({f"loss/{key}": value for key, value in sorted(losses.items())})
         return row
 
-    def _finish_evaluation(self, episodes_trained: int, agent: str, records: list[TrialRecord]) -> None:
+    async def _finish_evaluation(self, episodes_trained: int, agent: str, records: list[TrialRecord]) -> None:
         successes = [r.require_outcome().success.get("student", False) for r in records]
         key = "success_rate" if agent == "student" else f"{agent}_success_rate"
         rate = float(np.mean(successes))
         self.last_eval[key] = rate
-        self.gate.round_evaluated(episodes_trained, agent)
         budget = self._budgets.get(episodes_trained, {})
         for old in [e for e in self._budgets if e < episodes_trained]:
             del self._budgets[old]
-        self.metrics.add("eval", {
+        await self._io(self.metrics.add, "eval", {
             "episode": episodes_trained, **budget, key: rate, "eval_trials": len(records),
             f"{key.removesuffix('success_rate')}mean_steps": float(np.mean([r.env_steps for r in records])),
             "wall_s": time.perf_counter() - self._started,
         })
+        self.gate.round_evaluated(episodes_trained, agent)  # once its row is written: a checkpoint may follow
         log.info("evaluation after %d episodes: %s %.2f on %d random goals", episodes_trained, key, rate,
                  len(records))
 

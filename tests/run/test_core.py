@@ -126,3 +126,40 @@ def test_an_episode_is_announced_once_its_training_and_evaluation_rounds_are_in(
     assert published[-1].versions["student"] > published[0].versions["student"]
     assert "success_rate" in published[-1].summary
     assert core.episode == 1 and core.trial_report.evaluated == ["0/student"]
+
+
+def test_the_cores_file_writes_run_off_the_event_loop(tmp_path: Path, monkeypatch):
+    # The trainer is also the trials' datalog server: a goal fsync, a metrics rewrite, a
+    # TensorBoard flush or the final plot on its event loop stalls every trial's samples.
+    import mtasp.run.core as core_module
+    import mtasp.run.goal_dataset as goal_dataset
+    from mtasp.run.metrics import MetricsLog
+
+    on_loop: list[str] = []
+    loop_thread = threading.main_thread()
+
+    def spy(name, function):
+        def called(*args, **kwargs):
+            if threading.current_thread() is loop_thread:
+                on_loop.append(name)
+            return function(*args, **kwargs)
+        return called
+
+    monkeypatch.setattr(goal_dataset.os, "fsync", spy("goal fsync", goal_dataset.os.fsync))
+    monkeypatch.setattr(MetricsLog, "add", spy("metrics row", MetricsLog.add))
+    monkeypatch.setattr(core_module, "plot_run", spy("plot", core_module.plot_run))
+
+    async def main():
+        config, task, published = run_config(), ToyTask(), Published()
+        core = TrainerCore(config, tmp_path, published, task=task, tensorboard=True)
+        await core.start()
+        versions = published[-1].versions
+        for plan in training_trials(config, "r1", 0):
+            await core.record(train_record(task, config, plan, versions))
+        for plan in evaluation_trials(config, "r1", 0):
+            await core.record(eval_record(plan, versions["student"]))
+        await core.close()
+
+    asyncio.run(asyncio.wait_for(main(), 60))
+    assert (tmp_path / "plot.png").is_file() and (tmp_path / "goals.jsonl").stat().st_size > 0
+    assert on_loop == []

@@ -139,3 +139,28 @@ def test_a_lost_trial_of_another_round_is_not_retried():
     game = Round(retries=2)
     result, started = run(game.run(trainer))
     assert result == "in" and started == E0 and game.launcher.stats.retries == 0
+
+
+def test_the_interns_lease_is_read_off_the_event_loop(tmp_path, monkeypatch):
+    import threading
+
+    import mtasp.app.orchestrator.launcher as launcher_module
+
+    readers: list[threading.Thread] = []
+
+    def attached(run_dir, run_id) -> bool:
+        readers.append(threading.current_thread())
+        return False
+
+    monkeypatch.setattr(launcher_module, "intern_attached", attached)
+
+    async def trainer(round: Round, done: asyncio.Future) -> None:
+        await round.started(E0[1])
+        for trial_id in E0:
+            round.controller.end(trial_id)
+        done.set_result("in")
+
+    game = Round(retries=0)
+    game.launcher.run_dir = tmp_path
+    run(game.run(trainer))
+    assert len(readers) == 2 and threading.main_thread() not in readers

@@ -1,4 +1,4 @@
-"""The live intern's checkpoint: a crash while it is swapped in never loses the previous one."""
+"""The live intern without a run: its checkpoint survives a crash in mid-swap, its lease is off the loop."""
 
 from __future__ import annotations
 
@@ -42,3 +42,26 @@ def test_a_crash_while_the_new_checkpoint_is_swapped_in_keeps_the_previous_one(t
     assert later.resume(directory)
     assert later.learner.agents["intern"].version == 7
     later.close()
+
+
+def test_the_lease_is_written_and_released_off_the_event_loop(tmp_path, monkeypatch):
+    import threading
+
+    import mtasp.intern.live as live
+
+    writers: list[threading.Thread] = []
+    monkeypatch.setattr(live, "write_lease", lambda *args: writers.append(threading.current_thread()))
+    monkeypatch.setattr(live, "release_lease", lambda *args: writers.append(threading.current_thread()))
+
+    async def main():
+        attached = live.LiveIntern(InternRun(tmp_path, load_run_config("fetch-reach-quick"), "r1", "", ""))
+        watch = asyncio.get_running_loop().create_future()
+        asyncio.get_running_loop().call_later(0.05, watch.set_result, None)  # the run's orchestrator goes
+        try:
+            await attached.hold_lease(watch)
+        finally:
+            attached.learner.close()
+            attached.metrics.close()
+
+    asyncio.run(asyncio.wait_for(main(), 10))
+    assert len(writers) == 2 and threading.main_thread() not in writers
