@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import signal
 from collections.abc import Awaitable, Callable
@@ -21,12 +22,25 @@ def bind_host() -> str:
 SERVER_OPTIONS: tuple[tuple[str, int], ...] = (("grpc.so_reuseport", 0),)
 
 
+# The fd of a socket that holds this process's port until it binds it (mtasp.stack.processes).
+RESERVED_FD_ENV = "MTASP_RESERVED_PORT_FD"
+
+
+def release_reserved_port() -> None:
+    """Close the socket that held our port for us (once, right before binding it), if any."""
+    fd = os.environ.pop(RESERVED_FD_ENV, "")
+    if fd.isdigit():
+        with contextlib.suppress(OSError):  # already closed: nothing holds the port
+            os.close(int(fd))
+
+
 def add_port(server: grpc.aio.Server, port: int, host: str | None = None) -> int:
     """Bind ``server`` to ``host:port`` (port 0 picks a free one) and return the bound port.
 
     Create ``server`` with :data:`SERVER_OPTIONS` so that a taken port is an error.
     """
     address = f"{host or bind_host()}:{port}"
+    release_reserved_port()
     try:
         bound = server.add_insecure_port(address)
     except RuntimeError as error:  # grpcio >= 1.6x raises instead of returning 0

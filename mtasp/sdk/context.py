@@ -25,7 +25,7 @@ import cogment
 import cogment.context as cogment_context
 import grpc
 
-from mtasp.embedded.serving import bind_host, wait_for_stop_signal
+from mtasp.embedded.serving import SERVER_OPTIONS, add_port, wait_for_stop_signal
 
 T = TypeVar("T")
 log = logging.getLogger("mtasp.sdk")
@@ -43,12 +43,8 @@ def _make_bound_server(served_endpoint: cogment.ServedEndpoint) -> tuple[grpc.ai
     """The SDK's server factory, bound to :func:`bind_host` instead of every interface."""
     if served_endpoint.using_ssl():
         raise NotImplementedError("TLS endpoints are not supported by the MT-ASP services")
-    server = grpc.aio.server()
-    address = f"{bind_host()}:{served_endpoint.port}"
-    port = server.add_insecure_port(address)
-    if port == 0:
-        raise OSError(f"cannot bind {address}: the port is taken or the host is not local")
-    return server, port
+    server = grpc.aio.server(options=SERVER_OPTIONS)
+    return server, add_port(server, served_endpoint.port)
 
 
 cogment_context._make_server = _make_bound_server

@@ -1,7 +1,8 @@
 """The embedded stack: start the run's services as processes, wait for them, stop them in order.
 
 ``mtasp train`` starts, for every service whose endpoint the config leaves empty, one
-process bound to 127.0.0.1 on a free port, with its output in ``RUN/logs/NAME.log``:
+process bound to 127.0.0.1 on a free port (picked by the OS and held for the service until it
+binds it: :class:`PortReservation`), with its output in ``RUN/logs/NAME.log``:
 
 ========================  ==========================================================
 model registry            ``mtasp services model_registry --port P --archive_dir RUN/registry``
@@ -34,6 +35,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +43,7 @@ import grpc
 
 from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
+from mtasp.embedded.serving import RESERVED_FD_ENV
 from mtasp.errors import UserError
 
 LOG_DIR = "logs"
@@ -49,20 +52,63 @@ PR_SET_PDEATHSIG = 1
 READY_POLL_S = 0.25  # the longest a dead service goes unnoticed while we wait on its port
 
 
-def die_with_parent() -> None:
-    """In a child, before exec: be SIGKILLed when the parent dies (Linux; elsewhere a no-op)."""
+def _resolve_prctl() -> Callable[..., int] | None:
+    """libc's ``prctl``, looked up once in the parent (None where there is none: not Linux)."""
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        return ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
-        pass
+        return None
+
+
+_PRCTL = _resolve_prctl()
+
+
+def die_with_parent() -> None:
+    """In a child, before exec: be SIGKILLed when the parent dies (Linux; elsewhere a no-op).
+
+    It runs between fork and exec of a process with gRPC threads, so it only calls the
+    ``prctl`` resolved at import: loading a library there could deadlock on a lock that a
+    parent thread held at the fork.
+    """
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
 def free_port(host: str = "127.0.0.1") -> int:
-    """A port free on ``host`` a moment ago (the OS picks it)."""
+    """A port free on ``host`` a moment ago (the OS picks it); a service's port: :func:`reserve_port`."""
     with socket.socket() as sock:
         sock.bind((host, 0))
         return sock.getsockname()[1]
+
+
+@dataclass
+class PortReservation:
+    """A port the OS picked, held by a bound socket until the service that gets it binds it.
+
+    The socket goes to the service's process (``pass_fds``, ``MTASP_RESERVED_PORT_FD``), which
+    closes it right before it binds (:func:`mtasp.embedded.serving.add_port`): no other process
+    can take the port in between (no check-then-bind race across the start-up).
+    """
+
+    sock: socket.socket
+    port: int
+
+    def child_env(self, env: dict[str, str] | None = None) -> dict[str, str]:
+        return {**(os.environ if env is None else env), RESERVED_FD_ENV: str(self.sock.fileno())}
+
+    def pass_fds(self) -> tuple[int, ...]:
+        return (self.sock.fileno(),)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def reserve_port(host: str = "127.0.0.1") -> PortReservation:
+    """Bind port 0 on ``host`` and keep it: see :class:`PortReservation`."""
+    sock = socket.socket()
+    sock.bind((host, 0))
+    sock.set_inheritable(True)
+    return PortReservation(sock, sock.getsockname()[1])
 
 
 def terminate(process: subprocess.Popen, timeout_s: float) -> int:
@@ -118,18 +164,21 @@ class Stack:
         Every port is chosen first, so each service is told its peers' endpoints up front;
         the services that need the registry (actors, trainer) wait for it themselves.
         """
-        ports = {name: free_port(self.host) for name, url in self.urls.items() if not url}
-        for name, port in ports.items():
-            self.urls[name] = f"grpc://{self.host}:{port}"
+        ports = {name: reserve_port(self.host) for name, url in self.urls.items() if not url}
+        for name, reservation in ports.items():
+            self.urls[name] = f"grpc://{self.host}:{reservation.port}"
         try:
-            for name, port in ports.items():
-                self._spawn(name, self._argv(name, port))
+            for name, reservation in ports.items():
+                self._spawn(name, self._argv(name, reservation.port), reservation)
             self._write_services_file()
             for service in self.processes:
                 self._wait_ready(service, service.url.removeprefix("grpc://"))
         except BaseException:
             self.stop()
             raise
+        finally:
+            for reservation in ports.values():
+                reservation.close()  # idempotent: the started services hold their own copies
         return dict(self.urls)
 
     def _write_services_file(self) -> None:
@@ -157,14 +206,20 @@ class Stack:
                         *(["--resume"] if self.resume else [])],
         }[name]
 
-    def _spawn(self, name: str, argv: list[str]) -> None:
+    def _spawn(self, name: str, argv: list[str], reservation: PortReservation | None = None) -> None:
+        """Start service ``name``, handing it its reserved port if it has one (a restart has none)."""
         log_path = self.run_dir / LOG_DIR / f"{name}.log"
         log_path.parent.mkdir(parents=True, exist_ok=True)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "MTASP_BIND_HOST": self.host}
+        if reservation is not None:
+            env = reservation.child_env(env)
         with log_path.open("ab") as log:
             process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
                                        stdin=subprocess.DEVNULL, start_new_session=True,
-                                       preexec_fn=die_with_parent)
+                                       preexec_fn=die_with_parent,
+                                       pass_fds=reservation.pass_fds() if reservation else ())
+        if reservation is not None:
+            reservation.close()  # the service holds it now
         self.processes.append(ServiceProcess(name, self.urls[name], process, log_path, argv))
 
     def dead(self) -> list[ServiceProcess]:
