@@ -3,6 +3,9 @@
 * :func:`serve_registered` runs ``context.serve_all_registered`` bound to
   :func:`mtasp.embedded.serving.bind_host` (loopback by default). SDK 2.10 binds
   ``[::]`` unconditionally; its server factory is swapped for one that honours the host.
+  That patch (and the stop of ``Context._grpc_server``) relies on private internals of
+  SDK 2.10.1, so importing this module with any other SDK is a :class:`UserError`
+  (:func:`check_sdk_version`).
   It serves until SIGINT/SIGTERM, then calls ``on_stop`` (e.g. the trainer writing its
   results) before the server goes down.
 * :func:`serve_service` registers a service object on a context, serves it, and closes it;
@@ -26,6 +29,7 @@ import cogment.context as cogment_context
 import grpc
 
 from mtasp.embedded.serving import SERVER_OPTIONS, add_port, wait_for_stop_signal
+from mtasp.errors import UserError
 
 T = TypeVar("T")
 log = logging.getLogger("mtasp.sdk")
@@ -39,6 +43,17 @@ def configure_logging(level: str = "info") -> None:
     logging.getLogger("cogment.sdk").setLevel(max(logging.WARNING, logging.getLogger().level))
 
 
+SUPPORTED_SDK = "2.10.1"  # the SDK whose private internals are patched below
+
+
+def check_sdk_version(version: str) -> None:
+    """Refuse an SDK other than :data:`SUPPORTED_SDK`: what is patched here may not exist there."""
+    if version != SUPPORTED_SDK:
+        raise UserError(f"cogment SDK {version} is installed, but MT-ASP patches private internals of "
+                        f"{SUPPORTED_SDK} (cogment.context._make_server, Context._grpc_server); install "
+                        f"that one: pip install --no-deps cogment=={SUPPORTED_SDK}")
+
+
 def _make_bound_server(served_endpoint: cogment.ServedEndpoint) -> tuple[grpc.aio.Server, int]:
     """The SDK's server factory, bound to :func:`bind_host` instead of every interface."""
     if served_endpoint.using_ssl():
@@ -47,6 +62,7 @@ def _make_bound_server(served_endpoint: cogment.ServedEndpoint) -> tuple[grpc.ai
     return server, add_port(server, served_endpoint.port)
 
 
+check_sdk_version(cogment.__version__)
 cogment_context._make_server = _make_bound_server
 
 
@@ -114,7 +130,6 @@ class Offload:
 
 async def check_reachable(url: str, what: str, timeout_s: float = 10.0) -> None:
     """Raise :class:`~mtasp.errors.UserError` unless a gRPC server answers at ``url`` in time."""
-    from mtasp.errors import UserError
 
     if not url.startswith("grpc://"):
         raise UserError(f"{what} endpoint {url!r}: expected grpc://host:port")
