@@ -130,7 +130,6 @@ class Offload:
 
 async def check_reachable(url: str, what: str, timeout_s: float = 10.0) -> None:
     """Raise :class:`~mtasp.errors.UserError` unless a gRPC server answers at ``url`` in time."""
-
     if not url.startswith("grpc://"):
         raise UserError(f"{what} endpoint {url!r}: expected grpc://host:port")
     async with grpc.aio.insecure_channel(url.removeprefix("grpc://")) as channel:
