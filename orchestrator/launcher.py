@@ -27,7 +27,6 @@ replay trials of the recorded goals instead of teachers' trials.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 from collections import Counter, defaultdict
@@ -54,6 +53,7 @@ from .trials import Endpoints, trial_parameters
 
 log = logging.getLogger("mtasp.launcher")
 MAX_BACKOFF_S = 30.0
+TERMINATE_TIMEOUT_S = 10.0
 T = TypeVar("T")
 
 
@@ -442,8 +442,11 @@ class Launcher:
             return
         ids, self._in_flight = sorted(self._in_flight), set()
         log.warning("terminating %d trials in flight", len(ids))
-        with contextlib.suppress(Exception):
-            await asyncio.wait_for(self.controller.terminate_trial(ids, hard=True), 10.0)
+        try:
+            await asyncio.wait_for(self.controller.terminate_trial(ids, hard=True), TERMINATE_TIMEOUT_S)
+        except (grpc.aio.AioRpcError, cogment.CogmentError, TimeoutError) as error:
+            # The run is stopping anyway; the orchestrator ends them at max_inactivity_s.
+            log.warning("could not terminate trials %s: %s", ", ".join(ids), error)
 
 
 def _first_user_error(group: BaseExceptionGroup) -> BaseException:

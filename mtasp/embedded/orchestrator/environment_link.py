@@ -16,6 +16,7 @@ from mtasp.embedded.orchestrator.streams import (
     LAST,
     LAST_ACK,
     NORMAL,
+    PEER_GONE,
     Outbox,
     addressed_message,
     read_init_output,
@@ -59,9 +60,13 @@ class EnvironmentLink:
         """Initialise, then feed everything the environment sends to the trial until EOF."""
         try:
             call = await self._initialise()
-        except Exception as error:  # noqa: BLE001 - grpc errors, EOF, protocol errors: all mean "no env"
-            if not init_done.done():
-                init_done.set_exception(EnvironmentInitError(str(error)))
+        except (*PEER_GONE, EnvironmentInitError) as error:  # gone, EOF, protocol errors: "no env"
+            self._init_failed(init_done, str(error))
+            return
+        except Exception as error:  # a bug or an SDK surprise: loud, and still no environment
+            log.exception("trial %s: unexpected error while initialising environment [%s]",
+                          self.trial.id, self.name)
+            self._init_failed(init_done, repr(error))
             return
         self.initialised = True
         init_done.set_result(None)
@@ -73,6 +78,11 @@ class EnvironmentLink:
             raise
         else:
             self._stream_lost("end of stream")
+
+    @staticmethod
+    def _init_failed(init_done: asyncio.Future[None], reason: str) -> None:
+        if not init_done.done():
+            init_done.set_exception(EnvironmentInitError(reason))
 
     async def _initialise(self) -> grpc.aio.StreamStreamCall:
         trial = self.trial

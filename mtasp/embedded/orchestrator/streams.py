@@ -23,6 +23,8 @@ LAST_ACK = common_pb2.LAST_ACK
 END = common_pb2.END
 
 _CLOSE = object()
+# What a write raises when the peer went away: the call failed, or it is already over.
+PEER_GONE = (grpc.aio.AioRpcError, grpc.aio.UsageError, asyncio.InvalidStateError)
 
 
 def rpc_reason(error: grpc.aio.AioRpcError) -> str:
@@ -77,15 +79,19 @@ class Outbox:
                         await self._done_writing()
                     return
                 await self._write(message)
-            except asyncio.CancelledError:
-                raise
-            except Exception as error:  # noqa: BLE001 - the peer went away: grpc raises several kinds here
-                self.broken = True
-                reason = rpc_reason(error) if isinstance(error, grpc.aio.AioRpcError) else repr(error)
-                log.debug("stream %s: write failed: %s", self.name, reason)
-                if self._on_failure is not None:
-                    self._on_failure(f"write failed: {reason}")
+            except PEER_GONE as error:
+                self._broke(rpc_reason(error) if isinstance(error, grpc.aio.AioRpcError) else repr(error))
                 return
+            except Exception as error:  # a bug or an SDK surprise: loud, and the stream still breaks
+                log.exception("stream %s: unexpected error while writing", self.name)
+                self._broke(repr(error))
+                return
+
+    def _broke(self, reason: str) -> None:
+        self.broken = True
+        log.debug("stream %s: write failed: %s", self.name, reason)
+        if self._on_failure is not None:
+            self._on_failure(f"write failed: {reason}")
 
 
 # The RunTrial streams to actors and to the environment share these steps; ``input_type`` is

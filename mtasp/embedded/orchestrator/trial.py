@@ -17,7 +17,12 @@ from typing import TYPE_CHECKING, Any
 
 from cogment.api import common_pb2, environment_pb2, orchestrator_pb2
 
-from mtasp.embedded.orchestrator.actor_link import ActorLink, ClientActorLink, ServiceActorLink
+from mtasp.embedded.orchestrator.actor_link import (
+    ActorInitError,
+    ActorLink,
+    ClientActorLink,
+    ServiceActorLink,
+)
 from mtasp.embedded.orchestrator.datalog_link import DatalogLink, Sample
 from mtasp.embedded.orchestrator.environment_link import EnvironmentInitError, EnvironmentLink
 from mtasp.embedded.orchestrator.params import CheckedParams
@@ -131,7 +136,7 @@ class Trial:
         timeout = actor.params.initial_connection_timeout or None
         try:
             await asyncio.wait_for(asyncio.shield(actor.init_done), timeout)
-        except Exception as error:  # noqa: BLE001 - ActorInitError or TimeoutError
+        except (ActorInitError, TimeoutError) as error:
             log.info("actor [%s] init: %r", actor.name, error)
             return False
         return True

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import logging
 from collections.abc import Callable
 
+import grpc
 import pytest
 from mtasp.app.orchestrator.launcher import AnnouncementFollower, Launcher, TrialWatcher
 from mtasp.app.orchestrator.trials import Endpoints
@@ -15,7 +17,7 @@ from mtasp.errors import UserError
 from mtasp.sdk.model_sync import ANNOUNCING_AGENT, Announcement, model_id
 from mtasp.trial.plan import training_trials
 from mtasp.trial.reports import LostTrial, ReportFollower, TrialReport, publish_report
-from tests.helpers.fakes import FakeController, FakeRegistry
+from tests.helpers.fakes import FakeController, FakeRegistry, FakeRpcError
 
 RUN_ID = "r1"
 ENDPOINTS = Endpoints(*(f"grpc://127.0.0.1:{port}" for port in range(9000, 9005)))
@@ -164,3 +166,19 @@ def test_the_interns_lease_is_read_off_the_event_loop(tmp_path, monkeypatch):
     game.launcher.run_dir = tmp_path
     run(game.run(trainer))
     assert len(readers) == 2 and threading.main_thread() not in readers
+
+
+def test_trials_that_cannot_be_terminated_are_logged_with_their_ids(caplog):
+    async def main():
+        game = Round(retries=0)
+
+        async def refuse(ids, hard=False):
+            raise FakeRpcError(grpc.StatusCode.UNAVAILABLE, "orchestrator gone")
+
+        game.controller.terminate_trial = refuse
+        game.launcher._in_flight = {"t2", "t1"}
+        await game.launcher._terminate_in_flight()
+
+    run(main())
+    warnings = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+    assert any("t1, t2" in message and "orchestrator gone" in message for message in warnings), warnings
