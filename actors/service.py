@@ -19,6 +19,7 @@ from cogment.actor import ActorSession
 
 from mtasp.config.algorithm import NetworkConfig
 from mtasp.config.base import from_dict
+from mtasp.roles import ROLES
 from mtasp.sdk.context import Offload
 from mtasp.sdk.model_sync import PolicyStore
 from mtasp.spec import pb
@@ -26,7 +27,6 @@ from mtasp.tasks.catalog import task_spec
 from mtasp.trial import codec
 
 log = logging.getLogger("mtasp.actors")
-ROLES = ("teacher", "student", "intern")
 
 
 class ActorService:

@@ -15,12 +15,13 @@ from mtasp.config.base import to_dict
 from mtasp.config.run import RunConfig
 from mtasp.learning.learner import teacher_name
 from mtasp.learning.rewards import RewardTable
+from mtasp.roles import learners as learner_roles
 from mtasp.sdk.model_sync import Announcement, model_id
 from mtasp.spec import cog_settings, pb
 from mtasp.tasks.base import TaskSpec
 from mtasp.trial import codec
 from mtasp.trial.plan import TrialPlan
-from mtasp.trial.turn import Role, TurnConfig
+from mtasp.trial.turn import TurnConfig
 
 ENVIRONMENT_NAME = "env"
 CLIENT_ENDPOINT = "cogment://client"
@@ -47,7 +48,7 @@ def trial_parameters(plan: TrialPlan, config: RunConfig, spec: TaskSpec, run_id:
     """
     c = config.curriculum
     train = plan.mode == "train"
-    learners: tuple[Role, ...] = ("student", "intern") if train and c.train_intern else ("student",)
+    learners = learner_roles(train and c.train_intern)
     turn = TurnConfig(mode=plan.mode, seed=plan.seed, teacher_steps=c.teacher_steps,
                       student_steps=c.student_steps, learners=learners,
                       rewards=RewardTable.from_config(c, spec), teacher_index=max(plan.teacher_index, 0),

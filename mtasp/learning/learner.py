@@ -29,6 +29,7 @@ from mtasp.learning.policy import policy_metadata
 from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn, make_success_fn
 from mtasp.learning.td3 import TensorBatch
+from mtasp.roles import ROLES
 from mtasp.tasks.base import TaskSpec
 from mtasp.trial.rollout import Phase, Rollout
 
@@ -117,7 +118,7 @@ class MTASPLearner:
         c = self.counters
         c["rollouts"] += 1
         c["goals_valid" if rollout.goal_valid else "goals_invalid"] += 1
-        for role in ("teacher", "student", "intern"):
+        for role in ROLES:
             phase = getattr(rollout, role)
             if phase is not None:
                 c[f"{role}_env_steps"] += phase.steps

@@ -40,6 +40,7 @@ from mtasp.learning.learner import MTASPLearner, teacher_name
 from mtasp.learning.maps import pack_map
 from mtasp.learning.policy import Actor, Policy
 from mtasp.learning.rewards import RewardTable
+from mtasp.roles import learners as learner_roles
 from mtasp.run.goal_dataset import GoalRecord
 from mtasp.run.local import LocalRunFolder, LoopState
 from mtasp.run.metrics import budget_axes
@@ -119,7 +120,7 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
     """One training turn. Without a teacher, the student attempts a random goal (no curriculum),
     or the recorded ``replay`` = (s0, goal)."""
     policies = {"student": student_policy}
-    learners: tuple[Role, ...] = ("student", "intern") if intern_policy is not None else ("student",)
+    learners: tuple[Role, ...] = learner_roles(with_intern=intern_policy is not None)
     if intern_policy is not None:
         policies["intern"] = intern_policy
     steps = curriculum.teacher_steps, curriculum.student_steps

@@ -26,9 +26,8 @@ from torch import nn
 
 from mtasp.config.algorithm import NetworkConfig
 from mtasp.learning.maps import network_map_shape
+from mtasp.roles import ROLES
 from mtasp.tasks.base import TaskSpec
-
-ROLES = ("teacher", "student", "intern")
 
 
 def check_role(role: str) -> str:

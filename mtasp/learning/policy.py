@@ -17,6 +17,7 @@ from mtasp.config.algorithm import NetworkConfig
 from mtasp.learning import weights
 from mtasp.learning.maps import network_maps
 from mtasp.learning.networks import ActionScaler, PolicyNet, check_role, is_goal_conditioned, map_block
+from mtasp.roles import ROLES
 from mtasp.tasks.base import TaskObservation, TaskSpec
 
 
@@ -78,7 +79,7 @@ class Policy:
         meta = weights.metadata_of(data)
         role = meta.get("role", "")
         # A student's weights fit an intern's network and back: same inputs, same shapes.
-        if (meta.get("kind") != "policy" or role not in ("teacher", "student", "intern")
+        if (meta.get("kind") != "policy" or role not in ROLES
                 or is_goal_conditioned(role) != is_goal_conditioned(self.role)):
             raise ValueError(f"these weights are a {role or '?'} {meta.get('kind', '?')}, "
                              f"not a {self.role} policy")

@@ -42,6 +42,7 @@ import numpy as np
 from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
 from mtasp.learning.learner import MTASPLearner, teacher_name
+from mtasp.roles import Role, learners
 from mtasp.run.checkpoint import DIR_NAME, TrainerState, load_checkpoint, save_checkpoint
 from mtasp.run.gating import EpisodeGate, TrainedEpisode
 from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
@@ -56,7 +57,6 @@ from mtasp.tasks.catalog import make_task
 from mtasp.trial.record import TrialRecord
 from mtasp.trial.reports import LostTrial, TrialReport
 from mtasp.trial.rollout import Rollout
-from mtasp.trial.turn import Role
 
 log = logging.getLogger("mtasp.trainer")
 Publish = Callable[[Mapping[str, bytes], Announcement], Awaitable[None]]
@@ -80,8 +80,7 @@ class TrainerCore:
         self.task = make_task(config.task) if task is None else task
         self.learner = MTASPLearner(self.task.spec, config.algorithm(), success_fn=self.task.is_success)
         # The phases this trainer learns from; a client intern's (docs/interns.md) are its own business.
-        self.trained_roles: tuple[Role, ...] = ("teacher", "student", *(("intern",) if
-                                                                      config.curriculum.train_intern else ()))
+        self.trained_roles: tuple[Role, ...] = ("teacher", *learners(config.curriculum.train_intern))
         restored = load_checkpoint(self.run_dir, self.learner) if point and point.has_checkpoint else None
         state = restored or TrainerState()
         if point is not None:

@@ -16,9 +16,10 @@ import numpy as np
 
 from mtasp.learning.maps import pack_map, packed_size, unpack_map
 from mtasp.learning.rewards import RewardTable
+from mtasp.roles import LEARNERS
 from mtasp.spec import pb
 from mtasp.tasks.base import StartState, TaskObservation, TaskSpec
-from mtasp.trial.turn import LEARNERS, Mode, PhaseEnd, Role, Tick, TurnConfig, TurnOutcome
+from mtasp.trial.turn import Mode, PhaseEnd, Role, Tick, TurnConfig, TurnOutcome
 
 FLOAT32 = np.dtype("<f4")
 

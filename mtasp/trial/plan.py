@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mtasp.config.algorithm import MTASPConfig
+from mtasp.roles import ROLES, learners
 from mtasp.tasks.base import StartState
 from mtasp.trial.turn import Mode
 
@@ -44,7 +45,7 @@ class TrialPlan:
     def actor_seed(self, run_seed: int, role: str) -> int:
         """The exploration-noise seed of ``role`` in this trial."""
         return derive_seed(run_seed, _STREAMS["actor"], self.mode == "eval", self.episode, self.index,
-                           ("teacher", "student", "intern").index(role))
+                           ROLES.index(role))
 
 
 def derive_seed(*path: int) -> int:
@@ -85,7 +86,7 @@ def evaluation_due(config: MTASPConfig, episodes_trained: int) -> bool:
 def evaluation_trials(config: MTASPConfig, run_id: str, episodes_trained: int) -> list[TrialPlan]:
     """The evaluation round after ``episodes_trained`` episodes (student, then intern if trained)."""
     seeds = evaluation_seeds(config)
-    agents = ("student", "intern") if config.curriculum.train_intern else ("student",)
+    agents = learners(config.curriculum.train_intern)
     return [TrialPlan(trial_id=f"{run_id}-v{episodes_trained:05d}-{agent}-{j:04d}", mode="eval",
                       episode=episodes_trained, index=j, episode_trials=len(seeds), seed=int(seed),
                       agent=agent)

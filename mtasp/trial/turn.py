@@ -25,11 +25,10 @@ from typing import Literal
 import numpy as np
 
 from mtasp.learning.rewards import RewardTable
+from mtasp.roles import LEARNERS, Role
 from mtasp.tasks.base import GoalTask, GoalValidity, StartState, TaskObservation, check_goal
 
-Role = Literal["teacher", "student", "intern"]
 Mode = Literal["train", "eval", "replay"]
-LEARNERS: tuple[Role, ...] = ("student", "intern")
 
 
 @dataclass(frozen=True)
