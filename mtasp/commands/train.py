@@ -27,10 +27,9 @@ from mtasp.errors import UserError
 from mtasp.run.metrics import read_table
 from mtasp.run.resume import plan_resume
 from mtasp.stack.processes import Stack, die_with_parent
-from mtasp.stack.supervisor import SERVICE_LOST, supervise
+from mtasp.stack.supervisor import SERVICE_LOST, stop_launcher, supervise
 
 ENDPOINT_FLAGS = ("orchestrator", "model_registry", "environment", "actors", "datalog")
-LAUNCHER_GRACE_S = 30.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -158,12 +157,7 @@ def run_launcher(stack: Stack, run_dir: Path, run_id: str, urls: dict[str, str],
     try:
         return supervise(stack, launcher, run_dir)
     except KeyboardInterrupt:
-        # The launcher got the same SIGINT (same process group): give it time to clean up.
-        try:
-            launcher.wait(LAUNCHER_GRACE_S)
-        except subprocess.TimeoutExpired:
-            launcher.kill()
-            launcher.wait()
+        stop_launcher(launcher, interrupted=True)  # it got the same SIGINT: let it clean up, bounded
         raise
 
 

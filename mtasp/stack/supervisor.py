@@ -69,11 +69,15 @@ def _bring_back(stack: Stack, service: ServiceProcess, run_dir: Path) -> bool:
     return True
 
 
-def stop_launcher(launcher: subprocess.Popen) -> None:
-    """Interrupt the launcher (it terminates its trials and writes its stats), bounded."""
+def stop_launcher(launcher: subprocess.Popen, interrupted: bool = False) -> None:
+    """Interrupt the launcher (it terminates its trials and writes its stats), bounded: then kill it.
+
+    ``interrupted``: it already got the SIGINT (a Ctrl-C reaches its process group too).
+    """
     if launcher.poll() is not None:
         return
-    launcher.send_signal(signal.SIGINT)
+    if not interrupted:
+        launcher.send_signal(signal.SIGINT)
     try:
         launcher.wait(LAUNCHER_GRACE_S)
     except subprocess.TimeoutExpired:
