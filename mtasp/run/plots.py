@@ -22,17 +22,21 @@ def _series(rows: list[dict[str, str]], key: str) -> tuple[list[float], list[flo
 
 
 def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
-    """Draw the run's success and coverage curves; return the PNG's path."""
-    import matplotlib
+    """Draw the run's success and coverage curves; return the PNG's path.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    A bare :class:`~matplotlib.figure.Figure` on its own Agg canvas, not pyplot: the process's
+    backend stays as it is, and plots may be drawn on worker threads (the trainer's, the intern's).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     run_dir = Path(run_dir)
     evals, metrics = read_table(run_dir, "eval"), read_table(run_dir, "metrics")
     if not evals and not metrics:
         raise UserError(f"{run_dir}: no eval.csv or metrics.csv to plot (is it a run folder?)")
-    figure, (success_ax, coverage_ax) = plt.subplots(1, 2, figsize=(11, 4))
+    figure = Figure(figsize=(11, 4))
+    FigureCanvasAgg(figure)
+    success_ax, coverage_ax = figure.subplots(1, 2)
     for key, label in (("success_rate", "student"), ("intern_success_rate", "intern")):
         x, y = _series(evals, key)
         if x:
@@ -56,7 +60,6 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=100)
-    plt.close(figure)
     path = Path(out) if out is not None else run_dir / PLOT_FILE
     atomic_write(path, buffer.getvalue(), durable=False)
     return path
