@@ -266,11 +266,7 @@ class GoalTask(abc.ABC):
 
 def check_action(action: np.ndarray, spec: ArraySpec) -> np.ndarray:
     """Validate an action and clip it into bounds (documented behaviour for every task)."""
-    action = np.asarray(action, dtype=np.float64)
-    if action.shape != spec.shape:
-        raise InvalidActionError(f"action has shape {action.shape}, expected {spec.shape}")
-    if not np.all(np.isfinite(action)):
-        raise InvalidActionError(f"action contains NaN or inf: {action.tolist()}")
+    action = _checked("action", action, spec, np.float64, InvalidActionError)
     if spec.low is not None:
         action = np.clip(action, spec.low, spec.high)
     return action.astype(spec.dtype)
@@ -278,9 +274,15 @@ def check_action(action: np.ndarray, spec: ArraySpec) -> np.ndarray:
 
 def check_goal(goal: np.ndarray, spec: ArraySpec) -> np.ndarray:
     """Validate a goal's shape and finiteness; raise ``ValueError`` naming the problem."""
-    goal = np.asarray(goal, dtype=np.float32)
-    if goal.shape != spec.shape:
-        raise ValueError(f"goal has shape {goal.shape}, expected {spec.shape}")
-    if not np.all(np.isfinite(goal)):
-        raise ValueError(f"goal contains NaN or inf: {goal.tolist()}")
-    return goal
+    return _checked("goal", goal, spec, np.float32, ValueError)
+
+
+def _checked(what: str, value: np.ndarray, spec: ArraySpec, dtype: type,
+             error: type[ValueError]) -> np.ndarray:
+    """``value`` as ``dtype``, with ``spec``'s shape and finite, else ``error`` naming the problem."""
+    value = np.asarray(value, dtype=dtype)
+    if value.shape != spec.shape:
+        raise error(f"{what} has shape {value.shape}, expected {spec.shape}")
+    if not np.all(np.isfinite(value)):
+        raise error(f"{what} contains NaN or inf: {value.tolist()}")
+    return value

@@ -70,17 +70,39 @@ class Published(list):
         self.append(announcement)
 
 
+class Harness:
+    """A trainer core on the toy task, a list for its announcements, and trials to feed it."""
+
+    def __init__(self, run_dir: Path, tensorboard: bool = False) -> None:
+        self.config, self.task, self.published = run_config(), ToyTask(), Published()
+        self.core = TrainerCore(self.config, run_dir, self.published, task=self.task, tensorboard=tensorboard)
+        self.versions: dict[str, int] = {}
+
+    async def start(self) -> None:
+        await self.core.start()
+        self.versions = self.published[-1].versions  # what the first trials act with
+
+    def train_record(self, plan) -> TrialRecord:
+        return train_record(self.task, self.config, plan, self.versions)
+
+    async def train(self, plans) -> None:
+        for plan in plans:
+            await self.core.record(self.train_record(plan))
+
+    async def evaluate(self, plans) -> None:
+        for plan in plans:
+            await self.core.record(eval_record(plan, self.versions["student"]))
+
+
 def test_the_policy_lag_counts_from_the_published_weights_not_the_learners_live_versions(tmp_path: Path):
     # An evaluation trial of episode 0 ends while episode 0's update runs on the learner
     # thread: the learner's versions are already bumped, but nothing new is published yet.
     # The trial acted on the latest published weights, so its lag is 0.
     async def main():
-        config, task, published = run_config(), ToyTask(), Published()
-        core = TrainerCore(config, tmp_path, published, task=task, tensorboard=False)
-        await core.start()
-        versions = published[-1].versions
+        run = Harness(tmp_path)
+        await run.start()
         updating, release = asyncio.Event(), threading.Event()
-        loop, update = asyncio.get_running_loop(), core.learner.update
+        loop, update = asyncio.get_running_loop(), run.core.learner.update
 
         def slow_update():
             losses = update()  # bumps the versions
@@ -88,18 +110,16 @@ def test_the_policy_lag_counts_from_the_published_weights_not_the_learners_live_
             release.wait(10)
             return losses
 
-        core.learner.update = slow_update
-        evaluation = evaluation_trials(config, "r1", 0)
-        for plan in training_trials(config, "r1", 0)[:-1]:
-            await core.record(train_record(task, config, plan, versions))
-        last = training_trials(config, "r1", 0)[-1]
-        finishing = asyncio.create_task(core.record(train_record(task, config, last, versions)))
+        run.core.learner.update = slow_update
+        *first, last = training_trials(run.config, "r1", 0)
+        await run.train(first)
+        finishing = asyncio.create_task(run.core.record(run.train_record(last)))
         await updating.wait()
-        await core.record(eval_record(evaluation[0], versions["student"]))
+        await run.evaluate(evaluation_trials(run.config, "r1", 0)[:1])
         release.set()
         await finishing
-        row = core.metrics.rows["metrics"][-1]
-        await core.close()
+        row = run.core.metrics.rows["metrics"][-1]
+        await run.core.close()
         return row
 
     row = asyncio.run(asyncio.wait_for(main(), 60))
@@ -108,17 +128,13 @@ def test_the_policy_lag_counts_from_the_published_weights_not_the_learners_live_
 
 def test_an_episode_is_announced_once_its_training_and_evaluation_rounds_are_in(tmp_path: Path):
     async def main():
-        config, task, published = run_config(), ToyTask(), Published()
-        core = TrainerCore(config, tmp_path, published, task=task, tensorboard=False)
-        await core.start()
-        versions = published[-1].versions
-        for plan in training_trials(config, "r1", 0):
-            await core.record(train_record(task, config, plan, versions))
-        trained_only = [a.episode for a in published]
-        for plan in evaluation_trials(config, "r1", 0):
-            await core.record(eval_record(plan, versions["student"]))
-        await core.close()
-        return trained_only, published, core
+        run = Harness(tmp_path)
+        await run.start()
+        await run.train(training_trials(run.config, "r1", 0))
+        trained_only = [a.episode for a in run.published]
+        await run.evaluate(evaluation_trials(run.config, "r1", 0))
+        await run.core.close()
+        return trained_only, run.published, run.core
 
     trained_only, published, core = asyncio.run(asyncio.wait_for(main(), 60))
     assert trained_only == [0]                     # the evaluation round of episode 0 was not in
@@ -150,15 +166,11 @@ def test_the_cores_file_writes_run_off_the_event_loop(tmp_path: Path, monkeypatc
     monkeypatch.setattr(core_module, "plot_run", spy("plot", core_module.plot_run))
 
     async def main():
-        config, task, published = run_config(), ToyTask(), Published()
-        core = TrainerCore(config, tmp_path, published, task=task, tensorboard=True)
-        await core.start()
-        versions = published[-1].versions
-        for plan in training_trials(config, "r1", 0):
-            await core.record(train_record(task, config, plan, versions))
-        for plan in evaluation_trials(config, "r1", 0):
-            await core.record(eval_record(plan, versions["student"]))
-        await core.close()
+        run = Harness(tmp_path, tensorboard=True)
+        await run.start()
+        await run.train(training_trials(run.config, "r1", 0))
+        await run.evaluate(evaluation_trials(run.config, "r1", 0))
+        await run.core.close()
 
     asyncio.run(asyncio.wait_for(main(), 60))
     assert (tmp_path / "plot.png").is_file() and (tmp_path / "goals.jsonl").stat().st_size > 0

@@ -56,35 +56,36 @@ def test_waits_return_the_first_announcement_of_at_least_that_episode():
     assert run(main()) == (2, 2)
 
 
-def test_an_announced_error_fails_the_wait_with_the_trainers_reason():
-    async def main():
-        registry = FakeRegistry()
-        follower = await following(registry)
-        waiting = asyncio.create_task(follower.wait_for(1, 2.0))
-        await announce(registry, 0, error="trial r1-e00000-0001 failed: boom")
-        try:
-            await waiting
-        finally:
-            await follower.close()
-
-    with pytest.raises(UserError, match="the trainer reported: trial r1-e00000-0001 failed: boom"):
-        run(main())
-
-
-def test_a_lost_registry_fails_the_wait():
+def wait_for_episode_1_while(event) -> None:
+    """Follow, wait for episode 1 while ``event(registry)`` happens; the wait's outcome."""
     async def main():
         registry = FakeRegistry()
         follower = await following(registry)
         waiting = asyncio.create_task(follower.wait_for(1, 2.0))
         await asyncio.sleep(0)
-        registry.break_stream(MODEL, FakeRpcError())
+        await event(registry)
         try:
             await waiting
         finally:
             await follower.close()
 
+    run(main())
+
+
+def test_an_announced_error_fails_the_wait_with_the_trainers_reason():
+    async def error(registry: FakeRegistry) -> None:
+        await announce(registry, 0, error="trial r1-e00000-0001 failed: boom")
+
+    with pytest.raises(UserError, match="the trainer reported: trial r1-e00000-0001 failed: boom"):
+        wait_for_episode_1_while(error)
+
+
+def test_a_lost_registry_fails_the_wait():
+    async def lost(registry: FakeRegistry) -> None:
+        registry.break_stream(MODEL, FakeRpcError())
+
     with pytest.raises(UserError, match="lost the model registry while following r1.student"):
-        run(main())
+        wait_for_episode_1_while(lost)
 
 
 def test_a_missing_publication_times_out_naming_the_episode():

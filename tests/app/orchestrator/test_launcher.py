@@ -72,6 +72,12 @@ class Round:
         while trial_id not in self.controller.started:
             await asyncio.sleep(0.001)
 
+    async def end_first_attempts(self) -> None:
+        """Once both trials of the round started, they end (their records may still be lost)."""
+        await self.started(E0[1])
+        for trial_id in E0:
+            self.controller.end(trial_id)
+
 
 def run(coroutine, timeout_s: float = 10.0):
     return asyncio.run(asyncio.wait_for(coroutine, timeout_s))
@@ -82,9 +88,7 @@ E0 = [f"{RUN_ID}-e00000-0000", f"{RUN_ID}-e00000-0001"]
 
 def test_a_lost_trial_is_started_again_and_counted():
     async def trainer(round: Round, done: asyncio.Future) -> None:
-        await round.started(E0[1])
-        round.controller.end(E0[0])
-        round.controller.end(E0[1])
+        await round.end_first_attempts()
         await round.lose(E0[1])
         await round.started(f"{E0[1]}-r1")
         round.controller.end(f"{E0[1]}-r1")
@@ -102,9 +106,7 @@ def test_a_lost_trial_is_started_again_and_counted():
 
 def test_a_trial_lost_more_often_than_the_retries_allow_stops_the_run():
     async def trainer(round: Round, done: asyncio.Future) -> None:
-        await round.started(E0[1])
-        for trial_id in E0:
-            round.controller.end(trial_id)
+        await round.end_first_attempts()
         await round.lose(E0[0])
         await round.started(f"{E0[0]}-r1")
         round.controller.end(f"{E0[0]}-r1")
@@ -119,9 +121,7 @@ def test_a_trial_lost_more_often_than_the_retries_allow_stops_the_run():
 
 def test_with_no_retries_the_first_lost_trial_stops_the_run():
     async def trainer(round: Round, done: asyncio.Future) -> None:
-        await round.started(E0[1])
-        for trial_id in E0:
-            round.controller.end(trial_id)
+        await round.end_first_attempts()
         await round.lose(E0[1])
 
     game = Round(retries=0)
@@ -133,9 +133,7 @@ def test_with_no_retries_the_first_lost_trial_stops_the_run():
 def test_a_lost_trial_of_another_round_is_not_retried():
     async def trainer(round: Round, done: asyncio.Future) -> None:
         await round.lose("r1-e00007-0000")  # an old round's trial, still in the cumulative report
-        await round.started(E0[1])
-        for trial_id in E0:
-            round.controller.end(trial_id)
+        await round.end_first_attempts()
         done.set_result("in")
 
     game = Round(retries=2)
@@ -157,9 +155,7 @@ def test_the_interns_lease_is_read_off_the_event_loop(tmp_path, monkeypatch):
     monkeypatch.setattr(launcher_module, "intern_attached", attached)
 
     async def trainer(round: Round, done: asyncio.Future) -> None:
-        await round.started(E0[1])
-        for trial_id in E0:
-            round.controller.end(trial_id)
+        await round.end_first_attempts()
         done.set_result("in")
 
     game = Round(retries=0)
