@@ -20,8 +20,8 @@ time). A resumed run (``mtasp train --resume``) starts at the episode the traine
 
 Interns (docs/interns.md): while a live intern's lease in ``RUN_DIR/intern/`` is fresh, a
 training trial gets its optional ``cogment://client`` slot (waiting at most
-``launcher.intern_join_timeout_s`` for it to join); an offline run (``replay.goals``) plays
-replay trials of the recorded goals instead of teachers' trials.
+``launcher.intern_join_timeout_s`` for it to join); an offline run (``offline.goals``) plays
+offline trials of the recorded goals instead of teachers' trials.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from tqdm import tqdm
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.intern.lease import intern_attached
-from mtasp.intern.offline import load_replay, replay_trials
+from mtasp.intern.offline import load_recorded_goals, recorded_goal_trials
 from mtasp.sdk.model_sync import ANNOUNCING_AGENT, Announcement, model_id
 from mtasp.tasks.catalog import task_spec
 from mtasp.trial.plan import TrialPlan, evaluation_due, evaluation_trials, training_trials
@@ -251,8 +251,8 @@ class Launcher:
         self.stats = LaunchStats()
         self.progress = progress
         self.run_dir = run_dir  # where a live intern's lease is looked for (None: no live intern)
-        # An offline run (mtasp train --from-goals) replays recorded goals instead of teachers'.
-        self._replay = load_replay(config) if config.replay.goals else None
+        # An offline run (mtasp train --from-goals) trains on recorded goals instead of teachers'.
+        self._recorded = load_recorded_goals(config) if config.offline.goals else None
         self._in_flight: set[str] = set()
 
     async def run(self) -> LaunchStats:
@@ -372,8 +372,8 @@ class Launcher:
         log.warning("%s", message)
 
     def _training_plans(self, episode: int) -> list[TrialPlan]:
-        if self._replay is not None:
-            return replay_trials(self.config, self.run_id, episode, self._replay)
+        if self._recorded is not None:
+            return recorded_goal_trials(self.config, self.run_id, episode, self._recorded)
         return training_trials(self.config, self.run_id, episode)
 
     async def _intern_slot(self, plan: TrialPlan) -> bool:

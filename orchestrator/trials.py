@@ -52,7 +52,7 @@ def trial_parameters(plan: TrialPlan, config: RunConfig, spec: TaskSpec, run_id:
     turn = TurnConfig(mode=plan.mode, seed=plan.seed, teacher_steps=c.teacher_steps,
                       student_steps=c.student_steps, learners=learners,
                       rewards=RewardTable.from_config(c, spec), teacher_index=max(plan.teacher_index, 0),
-                      replay_start_state=plan.start_state, replay_goal=plan.goal)
+                      given_start_state=plan.start_state, given_goal=plan.goal)
     actors = []
     if train:
         actors.append(_actor(plan, config, run_id, endpoints, announcement, "teacher",

@@ -100,5 +100,5 @@ def _dry_run_line(grid: Grid, cell: Cell) -> str:
     if grid.done(cell):
         return "done"
     if cell.grid.kind == "offline" and not (grid.work / cell.source_key / "goals.jsonl").is_file():
-        return f"waits for {cell.source_key}, then replays its goals.jsonl"
+        return f"waits for {cell.source_key}, then trains on its goals.jsonl"
     return f"to run  {' '.join(command(grid, cell))}"

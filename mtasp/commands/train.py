@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         config = config_from_args(args, endpoint_sets)
     if args.run_dir is None:
         raise UserError("--run-dir is required (the run folder to write)")
-    if config.curriculum.mode != "teachers" and not config.replay.goals:
+    if config.curriculum.mode != "teachers" and not config.offline.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
                         "no-curriculum baseline in process (mtasp local --baseline no_curriculum)")
     run_id = args.run_id or new_run_id()

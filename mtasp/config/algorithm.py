@@ -1,4 +1,4 @@
-"""The MT-ASP algorithm's configuration: TD3, networks, replay, curriculum, and the run.
+"""The MT-ASP algorithm's configuration: TD3, networks, replay buffers, curriculum, and the run.
 
 Defaults are tuned for FetchReach on a CPU; see ``docs/learning.md`` for where they differ
 from the paper's authors' settings and why. Build one with

@@ -73,7 +73,10 @@ def from_dict(cls: type[C], data: Mapping[str, Any] | None, path: str = "") -> C
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        where = _join(path, unknown[0])
+        renamed = getattr(cls, "RENAMED_KEYS", {}).get(unknown[0])
+        if renamed is not None:
+            raise ConfigError(f"{where}: this key was renamed {_join(path, renamed)}; use that name")
         raise ConfigError(f"{where}: unknown key; known keys: {', '.join(fields)}")
     hints = typing.get_type_hints(cls)
     values = {name: _convert(hints[name], data[name], _join(path, name)) for name in data}

@@ -17,6 +17,7 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from mtasp.config.algorithm import MTASPConfig
 from mtasp.config.base import ConfigBase, ConfigError, apply_overrides, from_dict, read_file
@@ -105,21 +106,24 @@ class ServicesConfig(ConfigBase):
 
 
 @dataclass(frozen=True)
-class ReplayConfig(ConfigBase):
+class OfflineConfig(ConfigBase):
     """An offline run (``mtasp train --from-goals RUN``): recorded goals instead of teachers."""
 
     goals: str = ""
-    """A goal dataset (``goals.jsonl``) whose s0 and valid goals the training trials replay, in the
-    recorded episode order, for a fresh student with no teachers; empty: teachers set the goals."""
+    """A goal dataset (``goals.jsonl``) whose recorded s0 and valid goals the training trials play
+    again, in the recorded episode order, for a fresh student with no teachers; empty: teachers set
+    the goals."""
 
 
 @dataclass(frozen=True)
 class CheckpointConfig(ConfigBase):
     """What the trainer saves to resume a killed run (``mtasp train --resume RUN``; docs/crash-safety.md)."""
 
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"replay_last": "buffer_tail"}
+
     every: int = 1
     """Checkpoint after every this many episodes (and after the last one)."""
-    replay_last: int = 100_000
+    buffer_tail: int = 100_000
     """The newest transitions of each replay buffer that a checkpoint keeps; a resume is exact
     (bit for bit the uninterrupted run) while no buffer holds more."""
     store_versions: bool = True
@@ -129,13 +133,15 @@ class CheckpointConfig(ConfigBase):
     def validate(self) -> None:
         if self.every < 1:
             self.fail("every", f"must be >= 1, got {self.every}")
-        if self.replay_last < 0:
-            self.fail("replay_last", f"must be >= 0, got {self.replay_last}")
+        if self.buffer_tail < 0:
+            self.fail("buffer_tail", f"must be >= 0, got {self.buffer_tail}")
 
 
 @dataclass(frozen=True)
 class RunConfig(MTASPConfig):
     """One distributed MT-ASP run: the algorithm (see MTASPConfig), the launcher and the services."""
+
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"replay": "offline"}
 
     launcher: LauncherConfig = field(default_factory=LauncherConfig)
     """How Algorithm 1 runs as trials."""
@@ -143,8 +149,8 @@ class RunConfig(MTASPConfig):
     """Where the services are."""
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     """What the trainer saves to resume a killed run, and how often."""
-    replay: ReplayConfig = field(default_factory=ReplayConfig)
-    """Offline runs: the goal dataset to replay (docs/interns.md)."""
+    offline: OfflineConfig = field(default_factory=OfflineConfig)
+    """Offline runs: the recorded goals to train on (docs/interns.md)."""
 
     def algorithm(self) -> MTASPConfig:
         """The algorithm part alone (what the learner and the in-process loop take)."""

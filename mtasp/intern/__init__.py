@@ -4,7 +4,7 @@
   to a running training run, plays the intern phase of its trials and learns in its own process;
 * :mod:`mtasp.intern.lease`: how the launcher knows a live intern is there;
 * :mod:`mtasp.intern.offline`: ``mtasp train --from-goals RUN``, a fresh student trained on a
-  finished run's goal dataset (replay trials, no teachers).
+  finished run's goal dataset (offline trials of its recorded goals, no teachers).
 
 See docs/interns.md.
 """

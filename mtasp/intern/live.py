@@ -94,8 +94,8 @@ class InternRun:
         if config.curriculum.train_intern:
             raise UserError(f"{run_dir}: this run trains its own intern (curriculum.train_intern); "
                             "a live intern attaches to runs without one")
-        if config.replay.goals:
-            raise UserError(f"{run_dir} is an offline run (replay.goals): it has no teachers' goals to "
+        if config.offline.goals:
+            raise UserError(f"{run_dir} is an offline run (offline.goals): it has no teachers' goals to "
                             "learn from")
         services = _services(run_dir) if not (orchestrator and model_registry) else {}
         return cls(run_dir, config, run_id, orchestrator or services.get("orchestrator", ""),

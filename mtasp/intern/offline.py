@@ -1,10 +1,10 @@
 """The offline intern: a fresh student trained, with no teachers, on an earlier run's goals.
 
 ``mtasp train --from-goals RUN_DIR [--run-dir NEW]`` writes a run whose config has
-``replay.goals`` = ``RUN_DIR/goals.jsonl`` and ``curriculum.mode`` = ``none``. Its training
-trials are replay trials (:mod:`mtasp.trial.turn`): each restores a recorded s0 bit for bit and
+``offline.goals`` = ``RUN_DIR/goals.jsonl`` and ``curriculum.mode`` = ``none``. Its training
+trials are offline trials (:mod:`mtasp.trial.turn`): each restores a recorded s0 bit for bit and
 sets the recorded goal, and the new student attempts it. Episode ``e`` of the new run
-replays the valid goals of the ``e``-th recorded episode that has any, in recorded order
+plays the valid goals of the ``e``-th recorded episode that has any, in recorded order
 (trial order within the episode); invalid goals are skipped, as the student skipped them.
 Evaluation runs as usual, on the same random goals as the source run (same seed).
 """
@@ -21,41 +21,41 @@ from mtasp.errors import UserError
 from mtasp.run.goal_dataset import FILE_NAME, GoalRecord, read_goal_dataset
 from mtasp.trial.plan import TrialPlan, derive_seed
 
-_REPLAY_STREAM = 3  # seeds of replay trials (only their actors' noise uses them)
+_OFFLINE_STREAM = 3  # seeds of offline trials (only their actors' noise uses them)
 
 
-def replay_episodes(records: list[GoalRecord]) -> list[list[GoalRecord]]:
+def recorded_episodes(records: list[GoalRecord]) -> list[list[GoalRecord]]:
     """The valid goals per recorded episode, in recorded order; episodes without one are left out."""
     valid = sorted((r for r in records if r.valid), key=lambda r: (r.episode, r.trial))
     return [list(group) for _, group in groupby(valid, key=lambda r: r.episode)]
 
 
-def load_replay(config: RunConfig) -> list[list[GoalRecord]]:
-    """The replay episodes of ``config.replay.goals``; a :class:`UserError` names a bad file."""
-    path = Path(config.replay.goals)
+def load_recorded_goals(config: RunConfig) -> list[list[GoalRecord]]:
+    """The episodes of recorded goals of ``config.offline.goals``; a :class:`UserError` names a bad file."""
+    path = Path(config.offline.goals)
     records = read_goal_dataset(path)
     other = next((r for r in records if r.start_state.task != config.task), None)
     if other is not None:
         raise UserError(f"{path}: goals of task '{other.start_state.task}' (trial {other.trial}), "
                         f"but this run trains '{config.task}'")
-    episodes = replay_episodes(records)
+    episodes = recorded_episodes(records)
     if not episodes:
-        raise UserError(f"{path}: no valid goal to replay ({len(records)} records)")
+        raise UserError(f"{path}: no valid goal to train on ({len(records)} records)")
     return episodes
 
 
-def replay_trials(config: RunConfig, run_id: str, episode: int,
+def recorded_goal_trials(config: RunConfig, run_id: str, episode: int,
                   episodes: list[list[GoalRecord]]) -> list[TrialPlan]:
-    """Episode ``episode``'s replay trials: one per recorded valid goal, in recorded order."""
+    """Episode ``episode``'s offline trials: one per recorded valid goal, in recorded order."""
     goals = episodes[episode]
-    return [TrialPlan(trial_id=f"{run_id}-p{episode:05d}-{i:04d}", mode="replay", episode=episode, index=i,
-                      episode_trials=len(goals), seed=derive_seed(config.seed, _REPLAY_STREAM, episode, i),
+    return [TrialPlan(trial_id=f"{run_id}-p{episode:05d}-{i:04d}", mode="offline", episode=episode, index=i,
+                      episode_trials=len(goals), seed=derive_seed(config.seed, _OFFLINE_STREAM, episode, i),
                       start_state=record.start_state, goal=record.goal)
             for i, record in enumerate(goals)]
 
 
 def source_config(source: Path) -> RunConfig:
-    """The config of the run whose goals are replayed (the default config of the new run)."""
+    """The config of the run whose recorded goals are trained on (the default config of the new run)."""
     if not (source / "config.yaml").is_file():
         raise UserError(f"--from-goals {source}: not a run folder (no config.yaml)")
     try:
@@ -67,7 +67,7 @@ def source_config(source: Path) -> RunConfig:
 def offline_config(config: RunConfig, source: Path) -> RunConfig:
     """``config`` turned into an offline run of ``source``'s goal dataset (checked now, not later).
 
-    No teachers (``curriculum.mode`` = ``none``), no trained intern, one episode per replay
+    No teachers (``curriculum.mode`` = ``none``), no trained intern, one episode per recorded
     episode; the goal file must exist, hold records of ``config.task`` and some valid goal.
     """
     goals = (source / FILE_NAME).resolve()
@@ -75,8 +75,8 @@ def offline_config(config: RunConfig, source: Path) -> RunConfig:
         raise UserError(f"--from-goals {source}: no goal dataset ({goals} does not exist)")
     curriculum = dataclasses.replace(config.curriculum, mode="none", train_intern=False)
     offline = dataclasses.replace(config, curriculum=curriculum,
-                                  replay=dataclasses.replace(config.replay, goals=str(goals)))
-    episodes = load_replay(offline)
+                                  offline=dataclasses.replace(config.offline, goals=str(goals)))
+    episodes = load_recorded_goals(offline)
     return dataclasses.replace(offline, curriculum=dataclasses.replace(curriculum, episodes=len(episodes)))
 
 

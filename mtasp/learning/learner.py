@@ -39,7 +39,7 @@ def teacher_name(index: int) -> str:
 
 
 class MTASPLearner:
-    """Every agent's TD3 learner and replay, and the rules that turn rollouts into transitions.
+    """Every agent's TD3 learner and replay buffer, and the rules that turn rollouts into transitions.
 
     ``success_fn`` is the task's vectorised ``is_success``; by default it is taken from a
     task built by name (``mtasp.learning.rewards.make_success_fn``).

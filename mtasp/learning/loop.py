@@ -16,7 +16,7 @@ objects, and returns the :class:`~mtasp.trial.rollout.Rollout` the learner consu
 Baselines (:func:`baseline_config`): ``single_teacher`` (ASP: N = 1, m = N*m) and
 ``no_curriculum`` (the student attempts random goals; no teacher plays). Each keeps the
 number of goals per episode, so curves compare at equal budgets. A config with
-``replay.goals`` (an offline intern, :mod:`mtasp.intern.offline`) replays a recorded goal
+``offline.goals`` (an offline intern, :mod:`mtasp.intern.offline`) trains on a recorded goal
 dataset instead: episode ``e`` attempts the valid goals of the ``e``-th recorded episode.
 
 Given a run folder, the loop writes what ``mtasp train`` writes (:mod:`mtasp.run.local`), and
@@ -116,9 +116,9 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
                     curriculum: CurriculumConfig, *, seed: int, rng: np.random.Generator,
                     explore_sigma: float, intern_policy: Policy | None = None,
                     teacher_index: int = 0, episode: int = 0,
-                    replay: tuple[StartState, np.ndarray] | None = None) -> Rollout:
+                    given: tuple[StartState, np.ndarray] | None = None) -> Rollout:
     """One training turn. Without a teacher, the student attempts a random goal (no curriculum),
-    or the recorded ``replay`` = (s0, goal)."""
+    or the ``given`` (s0, goal) of a recorded one."""
     policies = {"student": student_policy}
     learners: tuple[Role, ...] = learner_roles(with_intern=intern_policy is not None)
     if intern_policy is not None:
@@ -130,9 +130,9 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
         turn = TurnConfig("train", seed, *steps, learners=learners, rewards=rewards,
                           teacher_index=teacher_index)
     else:
-        start, goal = replay if replay is not None else (task.reset(seed), task.sample_random_goal(rng))
-        turn = TurnConfig("replay", seed, *steps, learners=learners, rewards=rewards,
-                          replay_start_state=start, replay_goal=goal)
+        start, goal = given if given is not None else (task.reset(seed), task.sample_random_goal(rng))
+        turn = TurnConfig("offline", seed, *steps, learners=learners, rewards=rewards,
+                          given_start_state=start, given_goal=goal)
         teacher_index = -1
     outcome, phases = run_turn(task, turn, policies, explore_sigma, rng)
     return Rollout(
@@ -201,10 +201,10 @@ class _Actors:
 
 def _play_episode(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int,
                   rng: np.random.Generator, goals: list[np.ndarray],
-                  replay: list[list[GoalRecord]] | None = None) -> list[Rollout]:
-    """The episode's rollouts, observed by the learner; ``replay``: the recorded episodes' goals."""
+                  recorded_goals: list[list[GoalRecord]] | None = None) -> list[Rollout]:
+    """The episode's rollouts, observed by the learner; ``recorded_goals``: an offline run's episodes."""
     c, p = config.curriculum, actors.policies
-    recorded = replay[episode] if replay is not None else None
+    recorded = recorded_goals[episode] if recorded_goals is not None else None
     rollouts = []
     for i in range(len(recorded) if recorded is not None else c.n_teachers * c.goals_per_teacher):
         k = i // c.goals_per_teacher
@@ -212,7 +212,7 @@ def _play_episode(task: GoalTask, actors: _Actors, config: MTASPConfig, episode:
         turn = (recorded[i].start_state, recorded[i].goal) if recorded is not None else None
         rollout = collect_rollout(task, teacher, p["student"], c, seed=int(rng.integers(2**31)), rng=rng,
                                   explore_sigma=config.td3.exploration_sigma, intern_policy=p.get("intern"),
-                                  teacher_index=k, episode=episode, replay=turn)
+                                  teacher_index=k, episode=episode, given=turn)
         actors.learner.observe(rollout)
         rollouts.append(rollout)
         if rollout.goal_valid:
@@ -262,7 +262,7 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
     state = folder.start(learner) if folder is not None else LoopState()  # a resume restores the learner
     if state.rng_state:
         rng.bit_generator.state = state.rng_state
-    actors, replay = _Actors(learner), _replay_episodes(config)
+    actors, recorded_goals = _Actors(learner), _recorded_goals(config)
     rows: list[dict] = []
     goals: list[np.ndarray] = list(state.goals)
     episode = state.episode
@@ -277,7 +277,7 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
                 _report(rows[-1], folder, log)
             if episode == c.episodes or spent:
                 break
-            rollouts = _play_episode(task, actors, config, episode, rng, goals, replay)
+            rollouts = _play_episode(task, actors, config, episode, rng, goals, recorded_goals)
             last = learner.update()
             actors.sync()
             if folder is not None:
@@ -291,15 +291,15 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
     return RunResult(config, rows, learner)
 
 
-def _replay_episodes(config: MTASPConfig) -> list[list[GoalRecord]] | None:
-    """The recorded goals an offline run replays (``replay.goals`` of a RunConfig), or None."""
+def _recorded_goals(config: MTASPConfig) -> list[list[GoalRecord]] | None:
+    """The recorded goals an offline run trains on (``offline.goals`` of a RunConfig), or None."""
     from mtasp.config.run import RunConfig
 
-    if not isinstance(config, RunConfig) or not config.replay.goals:
+    if not isinstance(config, RunConfig) or not config.offline.goals:
         return None
-    from mtasp.intern.offline import load_replay
+    from mtasp.intern.offline import load_recorded_goals
 
-    return load_replay(config)
+    return load_recorded_goals(config)
 
 
 def _report(row: dict, folder: LocalRunFolder | None, log: bool) -> None:

@@ -131,7 +131,7 @@ def with_goal_channel(spec: TaskSpec, block: int, pooled: np.ndarray, goals: np.
 
 
 def pool_packed(spec: TaskSpec, block: int, packed: np.ndarray) -> np.ndarray:
-    """Packed full maps -> packed pooled maps, the cache the replay keeps next to them.
+    """Packed full maps -> packed pooled maps, the cache the replay buffer keeps next to them.
 
     Pooling once when a transition is stored, not each time it is sampled, takes the map
     work out of the update (2 x 29 bytes per 15x15 map)."""

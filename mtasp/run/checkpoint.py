@@ -6,7 +6,7 @@
 ``weights/AGENT.safetensors``  every agent's online and target networks (``MTASPLearner.save``)
 ``config.yaml``, ``learner.json``  the algorithm config; versions and counters
 ``optimizers/AGENT.safetensors``  the Adam moments of both optimisers of each agent
-``replay/BUFFER.safetensors``  the newest ``checkpoint.replay_last`` transitions of each
+``replay/BUFFER.safetensors``  the newest ``checkpoint.buffer_tail`` transitions of each
                                replay buffer (each agent's and the demonstrations)
 ``rng.safetensors``            torch's global generator and each agent's TD3 generator
 ``state.json``                 the episode counter ``E``; numpy generator states; optimiser
@@ -22,9 +22,9 @@ then swapped in by :func:`mtasp.atomic.replace_directory`; the previous checkpoi
 kept until the new one is complete. :func:`verify_checkpoint` checks the manifest and
 every checksum before anything is loaded, and names the damaged file.
 
-Replay: a buffer holding at most ``replay_last`` transitions is saved with its ring layout
+Replay: a buffer holding at most ``buffer_tail`` transitions is saved with its ring layout
 (slots, write position), so a resumed run samples exactly what the uninterrupted run
-would have; a fuller one keeps its newest ``replay_last`` transitions, oldest first (the
+would have; a fuller one keeps its newest ``buffer_tail`` transitions, oldest first (the
 resumed run is then a close relative, not a bit-for-bit copy).
 """
 
@@ -99,7 +99,7 @@ def _file_name(agent: str) -> str:
 
 
 def save_checkpoint(run_dir: Path, learner: MTASPLearner, state: TrainerState,
-                    replay_last: int) -> SaveReport:
+                    buffer_tail: int) -> SaveReport:
     """Write the checkpoint of ``learner`` and ``state`` atomically; the previous one stays until then."""
     started = time.perf_counter()
     final = checkpoint_dir(run_dir)
@@ -118,7 +118,7 @@ def save_checkpoint(run_dir: Path, learner: MTASPLearner, state: TrainerState,
                         "rng": agent.buffer.rng.bit_generator.state}
     save_tensors(generators, str(staging / "rng.safetensors"))
     buffers = _buffers(learner)
-    replay = {name: _save_replay(buffer, staging / "replay" / f"{_file_name(name)}.safetensors", replay_last)
+    replay = {name: _save_replay(buffer, staging / "replay" / f"{_file_name(name)}.safetensors", buffer_tail)
               for name, buffer in buffers.items()}
     document = {"format": FORMAT, "task": learner.spec.name, "trainer": asdict(state), "agents": agents,
                 "learner_rng": learner.rng.bit_generator.state,

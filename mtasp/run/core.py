@@ -6,7 +6,7 @@
 * a training trial's teacher goal goes to the goal dataset at once (crash-safe);
 * once all ``N * m`` trials of episode ``e`` are in (:class:`~mtasp.run.gating.EpisodeGate`
   says when), their rollouts go to the
-  :class:`~mtasp.learning.learner.MTASPLearner` in trial order (so the replay contents do
+  :class:`~mtasp.learning.learner.MTASPLearner` in trial order (so the replay buffers' contents do
   not depend on arrival order), the TD3 and BC updates run on a worker thread, one row
   goes to ``metrics.csv``, and every agent's weights are published with an
   :class:`~mtasp.sdk.model_sync.Announcement` for episode ``e + 1``;
@@ -170,7 +170,7 @@ class TrainerCore:
         bucket = self.gate.add(record)
         if bucket is None:
             return
-        if record.mode in ("train", "replay"):  # replay: an offline run's episode (--from-goals)
+        if record.mode in ("train", "offline"):  # offline: a --from-goals run's episode
             await self._finish_episode(record.episode, bucket)
         elif record.mode == "eval":
             await self._finish_evaluation(record.episode, record.agent, bucket)
@@ -341,7 +341,7 @@ class TrainerCore:
 
     def _save_checkpoint(self, state: TrainerState) -> None:
         """Everything a resumed run needs (:mod:`mtasp.run.checkpoint`), swapped in whole."""
-        saved = save_checkpoint(self.run_dir, self.learner, state, self.config.checkpoint.replay_last)
+        saved = save_checkpoint(self.run_dir, self.learner, state, self.config.checkpoint.buffer_tail)
         self._checkpointed = state.episode
         self.last_checkpoint = {"episode": state.episode, "bytes": saved.bytes,
                                 "seconds": round(saved.seconds, 4), "exact_replay": saved.exact_replay}

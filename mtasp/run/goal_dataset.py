@@ -7,7 +7,7 @@ One JSON object per line (``goals.jsonl``), appended as the trainer learns of ea
 
 The goal is float32 written exactly (a float32 printed as the shortest float64 that reads
 back to it), and ``start_state`` is the task's :class:`~mtasp.tasks.base.StartState` bytes,
-so a replay trial restores s0 bit for bit and sets the same goal.
+so an offline trial restores s0 bit for bit and sets the same goal.
 
 Crash safety: the file is only ever appended to, one whole line per ``write`` followed by
 ``flush`` and ``fsync``. A crash can leave at most a torn last line (no newline); the

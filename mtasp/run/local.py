@@ -131,7 +131,7 @@ class LocalRunFolder:
         state = TrainerState(episode=episodes_trained, wall_s=wall_s, goal_records=self._records,
                              goal_bytes=self.goals.size(), loop_rng=dict(rng.bit_generator.state),
                              cpu_s=self.cpu_s())
-        save_checkpoint(self.run_dir, learner, state, self.checkpoint.replay_last)
+        save_checkpoint(self.run_dir, learner, state, self.checkpoint.buffer_tail)
         self._checkpointed = episodes_trained
 
     def close(self, learner: MTASPLearner | None = None, episodes_trained: int = 0,

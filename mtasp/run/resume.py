@@ -2,12 +2,12 @@
 
 A run killed after its checkpoint of episode ``E`` (``RUN/checkpoint``, see
 :mod:`mtasp.run.checkpoint`) restarts episode ``E`` from the beginning. What the killed run
-wrote about episode ``E`` and later is dropped, so that the replayed episode does not
+wrote about episode ``E`` and later is dropped, so that the restarted episode does not
 write it twice:
 
 * ``goals.jsonl``: the checkpoint records how many records (and bytes) belong to the
-  episodes before ``E``; the dataset is cut there (goals of the replayed episode are
-  recorded again when it is replayed, with the trial ids of the new trials);
+  episodes before ``E``; the dataset is cut there (goals of the restarted episode are
+  recorded again when it runs again, with the trial ids of the new trials);
 * ``metrics.csv`` keeps the rows of episodes ``<= E``, ``eval.csv`` those of rounds ``< E``
   (the evaluation round at ``E`` runs again, on the same weights).
 

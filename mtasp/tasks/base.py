@@ -171,7 +171,7 @@ class StartState:
     """An exact, serialisable snapshot of a start state s0.
 
     ``data`` is task-specific bytes; ``restore`` of the same task reproduces the world
-    bitwise. It crosses process boundaries (the goal dataset, replay trials) as bytes.
+    bitwise. It crosses process boundaries (the goal dataset, offline trials) as bytes.
     """
 
     task: str

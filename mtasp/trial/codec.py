@@ -27,7 +27,7 @@ ROLE_TO_PHASE: dict[Role | None, pb.Phase] = {
     "teacher": pb.PHASE_TEACHER, "student": pb.PHASE_STUDENT, "intern": pb.PHASE_INTERN, None: pb.PHASE_DONE,
 }
 PHASE_TO_ROLE: dict[pb.Phase, Role | None] = {phase: role for role, phase in ROLE_TO_PHASE.items()}
-MODE_TO_PB: dict[Mode, pb.Mode] = {"train": pb.MODE_TRAIN, "eval": pb.MODE_EVAL, "replay": pb.MODE_REPLAY}
+MODE_TO_PB: dict[Mode, pb.Mode] = {"train": pb.MODE_TRAIN, "eval": pb.MODE_EVAL, "offline": pb.MODE_OFFLINE}
 PB_TO_MODE: dict[pb.Mode, Mode] = {value: mode for mode, value in MODE_TO_PB.items()}
 
 
@@ -215,10 +215,10 @@ def encode_env_config(task: str, turn: TurnConfig, trial: pb.TrialConfig,
         student_steps=turn.student_steps, alpha=turn.rewards.alpha, beta=turn.rewards.beta,
         gamma=turn.rewards.gamma, trial=trial,
     )
-    if turn.replay_start_state is not None:
-        message.replay_start_state = turn.replay_start_state.data
-    if turn.replay_goal is not None:
-        message.replay_goal = encode_array(turn.replay_goal)
+    if turn.given_start_state is not None:
+        message.given_start_state = turn.given_start_state.data
+    if turn.given_goal is not None:
+        message.given_goal = encode_array(turn.given_goal)
     return message
 
 
@@ -230,11 +230,11 @@ def decode_env_config(message: pb.EnvConfig, learners: tuple[Role, ...], spec: T
     if message.mode not in PB_TO_MODE:
         raise CodecError(f"env config mode: unknown value {message.mode}")
     mode = PB_TO_MODE[message.mode]
-    replay = mode == "replay"
+    offline = mode == "offline"
     return TurnConfig(
         mode=mode, seed=int(message.seed), teacher_steps=message.teacher_steps,
         student_steps=message.student_steps, learners=learners, teacher_index=message.teacher_index,
         rewards=RewardTable(alpha=message.alpha, beta=message.beta, gamma=message.gamma),
-        replay_start_state=StartState(message.task, message.replay_start_state) if replay else None,
-        replay_goal=decode_goal(message.replay_goal, spec, "replay_goal") if replay else None,
+        given_start_state=StartState(message.task, message.given_start_state) if offline else None,
+        given_goal=decode_goal(message.given_goal, spec, "given_goal") if offline else None,
     )

@@ -7,7 +7,7 @@ a multiple of ``eval_every``, and after the last episode, as the in-process loop
 uses the same start states and goals every round, so the curve compares like with like.
 
 Seeds are pure functions of the run's seed and the trial's place in the plan, so a run
-replays the same turns whatever the number of trials in flight.
+plays the same turns whatever the number of trials in flight.
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ class TrialPlan:
     seed: int
     teacher_index: int = -1
     agent: str = "student"
-    start_state: StartState | None = field(default=None, compare=False)  # replay: the recorded s0
-    goal: np.ndarray | None = field(default=None, compare=False)         # replay: the recorded goal
+    start_state: StartState | None = field(default=None, compare=False)  # offline: the recorded s0
+    goal: np.ndarray | None = field(default=None, compare=False)         # offline: the recorded goal
 
     def actor_seed(self, run_seed: int, role: str) -> int:
         """The exploration-noise seed of ``role`` in this trial."""

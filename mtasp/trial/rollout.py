@@ -42,10 +42,10 @@ class Phase:
 
 @dataclass
 class Rollout:
-    """One turn of Algorithm 1 (or one eval / replay episode)."""
+    """One turn of Algorithm 1 (or one eval / offline turn)."""
 
     episode: int
-    teacher_index: int                  # -1 when no teacher played (eval, replay, no curriculum)
+    teacher_index: int                  # -1 when no teacher played (eval, offline, no curriculum)
     start_state: StartState
     goal: np.ndarray                    # float32[goal_dim]
     goal_valid: bool

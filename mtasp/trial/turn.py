@@ -8,7 +8,8 @@ action at a time; tests drive it directly. A turn runs these phases on one task:
   valid, the task is restored to s0 and the student acts towards ``g`` until it succeeds or
   ``student_steps`` run out; 4. if an intern plays, the same again for the intern.
 * ``eval``: s0, then a random valid goal from ``task.sample_random_goal``; the student only.
-* ``replay``: a recorded s0 and goal; no teacher; the learners (student and/or intern) play.
+* ``offline``: a given s0 and goal (an offline run's recorded goals, or the in-process
+  no-curriculum baseline's random ones); no teacher; the learners (student and/or intern) play.
 
 Each phase ends with a :class:`PhaseEnd` that holds its last state (the ``T+1``-th
 observation, which no one acts on), so a consumer that sees only the ticks can rebuild
@@ -28,7 +29,7 @@ from mtasp.learning.rewards import RewardTable
 from mtasp.roles import LEARNERS, Role
 from mtasp.tasks.base import GoalTask, GoalValidity, StartState, TaskObservation, check_goal
 
-Mode = Literal["train", "eval", "replay"]
+Mode = Literal["train", "eval", "offline"]
 
 
 @dataclass(frozen=True)
@@ -42,12 +43,12 @@ class TurnConfig:
     learners: tuple[Role, ...] = ("student",)
     rewards: RewardTable = field(default_factory=lambda: RewardTable(alpha=1.0, beta=1.0, gamma=2.0))
     teacher_index: int = 0
-    replay_start_state: StartState | None = None
-    replay_goal: np.ndarray | None = None
+    given_start_state: StartState | None = None
+    given_goal: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        if self.mode not in ("train", "eval", "replay"):
-            raise ValueError(f"mode: expected train, eval or replay, got {self.mode!r}")
+        if self.mode not in ("train", "eval", "offline"):
+            raise ValueError(f"mode: expected train, eval or offline, got {self.mode!r}")
         if self.teacher_steps < 1 and self.mode == "train":
             raise ValueError(f"teacher_steps: must be >= 1, got {self.teacher_steps}")
         if self.student_steps < 1:
@@ -59,14 +60,14 @@ class TurnConfig:
             raise ValueError("train turns need the student (the teacher's reward depends on it)")
         if self.mode == "eval" and self.learners != ("student",):
             raise ValueError("eval turns have the student alone")
-        if self.mode == "replay":
-            self.replay_inputs()
+        if self.mode == "offline":
+            self.given_inputs()
 
-    def replay_inputs(self) -> tuple[StartState, np.ndarray]:
-        """The recorded s0 and goal that a replay turn plays from."""
-        if self.replay_start_state is None or self.replay_goal is None:
-            raise ValueError("replay turns need replay_start_state and replay_goal")
-        return self.replay_start_state, self.replay_goal
+    def given_inputs(self) -> tuple[StartState, np.ndarray]:
+        """The given s0 and goal that an offline turn plays from."""
+        if self.given_start_state is None or self.given_goal is None:
+            raise ValueError("offline turns need given_start_state and given_goal")
+        return self.given_start_state, self.given_goal
 
 
 @dataclass(frozen=True)
@@ -146,8 +147,8 @@ class TurnMachine:
         if self._outcome is not None:
             raise RuntimeError("a TurnMachine runs one turn; build a new one")
         config = self.config
-        if config.mode == "replay":
-            s0 = config.replay_inputs()[0]
+        if config.mode == "offline":
+            s0 = config.given_inputs()[0]
             self.task.restore(s0)
         else:
             s0 = self.task.reset(config.seed)
@@ -159,7 +160,7 @@ class TurnMachine:
         if config.mode == "eval":
             goal = self.task.sample_random_goal(np.random.default_rng(config.seed))
         else:
-            goal = config.replay_inputs()[1]
+            goal = config.given_inputs()[1]
         self._set_goal(check_goal(goal, self.task.spec.goal), self.task.goal_validity(goal))
         self._phases = list(config.learners)
         return self._begin(self._phases[0], restore=False)

@@ -21,7 +21,7 @@ import yaml
 from mtasp.config.base import to_dict
 from mtasp.config.run import load_run_config
 from mtasp.intern import lease
-from mtasp.intern.offline import replay_episodes
+from mtasp.intern.offline import recorded_episodes
 from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
 from mtasp.trial.turn import TurnConfig, TurnMachine
 from tests.distributed.test_end_to_end import QUICK, mtasp, rows
@@ -117,11 +117,11 @@ def _write_dataset(run_dir: Path, episodes: int, per_episode: int, overrides: li
     return run_dir
 
 
-def test_replay_episodes_keep_the_recorded_order_and_skip_invalid_goals(tmp_path: Path):
+def test_recorded_episodes_keep_the_recorded_order_and_skip_invalid_goals(tmp_path: Path):
     from mtasp.run.goal_dataset import read_goal_dataset
 
     source = _write_dataset(tmp_path / "src", episodes=3, per_episode=3, overrides=[], invalid_every=3)
-    episodes = replay_episodes(read_goal_dataset(source))
+    episodes = recorded_episodes(read_goal_dataset(source))
     assert [[r.trial for r in goals] for goals in episodes] == [
         [f"src-e{e:05d}-{i:04d}" for i in (1, 2)] for e in range(3)]
 
@@ -175,9 +175,9 @@ def test_an_offline_intern_trained_from_recorded_goals_beats_an_untrained_one(tm
     config = yaml.safe_load((new / "config.yaml").read_text())
     assert config["curriculum"]["mode"] == "none"
     assert config["curriculum"]["episodes"] == 20
-    assert config["replay"]["goals"] == str((source / "goals.jsonl").resolve())
+    assert config["offline"]["goals"] == str((source / "goals.jsonl").resolve())
     trained = json.loads((new / "trainer_stats.json").read_text())
-    assert trained["trials_replay"] == 20 * 6
+    assert trained["trials_offline"] == 20 * 6
     assert trained["errors"] == []
     assert sorted(p.name for p in (new / "checkpoint" / "weights").glob("*")) == ["student.safetensors"]
     evals = rows(new / "eval.csv")

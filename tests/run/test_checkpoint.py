@@ -53,7 +53,7 @@ def test_a_checkpoint_restores_weights_optimisers_replay_and_rngs_exactly(tmp_pa
     config = _config()
     original = _filled_learner(config)
     state = TrainerState(episode=2, wall_s=1.5, stats={"trials": 7}, last_eval={"success_rate": 0.5})
-    saved = save_checkpoint(tmp_path, original, state, replay_last=1000)
+    saved = save_checkpoint(tmp_path, original, state, buffer_tail=1000)
     assert saved.exact_replay
     assert saved.bytes > 0
     restored = MTASPLearner(task_spec(config.task), config.algorithm())
@@ -71,7 +71,7 @@ def test_a_checkpoint_restores_weights_optimisers_replay_and_rngs_exactly(tmp_pa
 def test_a_bounded_replay_checkpoint_keeps_the_newest_transitions(tmp_path: Path):
     config = _config()
     original = _filled_learner(config)
-    saved = save_checkpoint(tmp_path, original, TrainerState(episode=1), replay_last=10)
+    saved = save_checkpoint(tmp_path, original, TrainerState(episode=1), buffer_tail=10)
     assert not saved.exact_replay
     restored = MTASPLearner(task_spec(config.task), config.algorithm())
     load_checkpoint(tmp_path, restored)
@@ -87,8 +87,8 @@ def test_a_bounded_replay_checkpoint_keeps_the_newest_transitions(tmp_path: Path
 def test_a_new_checkpoint_replaces_the_previous_one_whole(tmp_path: Path):
     config = _config()
     learner = _filled_learner(config)
-    save_checkpoint(tmp_path, learner, TrainerState(episode=1), replay_last=1000)
-    save_checkpoint(tmp_path, learner, TrainerState(episode=2), replay_last=1000)
+    save_checkpoint(tmp_path, learner, TrainerState(episode=1), buffer_tail=1000)
+    save_checkpoint(tmp_path, learner, TrainerState(episode=2), buffer_tail=1000)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint"]  # no staging or old copy left
     # A crash between the two renames of a swap leaves the previous one aside: it is put back.
     (tmp_path / "checkpoint").rename(tmp_path / ".checkpoint.old")
@@ -106,7 +106,7 @@ def killed_run(tmp_path: Path) -> Path:
     run_dir.mkdir()
     config = _config()
     write_run_files(run_dir, config, "r-test")
-    save_checkpoint(run_dir, _filled_learner(config), TrainerState(episode=1), replay_last=1000)
+    save_checkpoint(run_dir, _filled_learner(config), TrainerState(episode=1), buffer_tail=1000)
     return run_dir
 
 

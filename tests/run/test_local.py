@@ -1,7 +1,7 @@
 """``mtasp local`` writes the run folder of ``mtasp train``, and resumes a killed run exactly.
 
 The folder is what the other commands read: ``mtasp plot`` draws its success panel from
-``eval.csv``, ``mtasp eval`` loads its checkpoint, ``--from-goals`` replays its ``goals.jsonl``.
+``eval.csv``, ``mtasp eval`` loads its checkpoint, ``--from-goals`` trains on its ``goals.jsonl``.
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def test_resume_refuses_a_finished_run_and_conflicting_flags(tmp_path: Path, cap
 
 @pytest.mark.slow
 def test_the_distributed_offline_intern_trains_on_a_local_runs_goals(tmp_path: Path) -> None:
-    """``mtasp train --from-goals`` (the Cogment stack) replays what ``mtasp local`` recorded."""
+    """``mtasp train --from-goals`` (the Cogment stack) trains on what ``mtasp local`` recorded."""
     pytest.importorskip("gymnasium_robotics")
     run = tmp_path / "local"
     assert main(["local", "--preset", "fetch-reach-quick", "--run-dir", str(run), "--quiet", *FETCH]) == 0

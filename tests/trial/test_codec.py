@@ -114,17 +114,17 @@ def test_an_invalid_goal_outcome_keeps_the_unplayed_learner(fetch_reach: GoalTas
 
 def test_env_config_round_trip(fetch_reach: GoalTask):
     start = fetch_reach.reset(4)
-    turn = TurnConfig(mode="replay", seed=9, teacher_steps=5, student_steps=6, learners=("intern",),
-                      rewards=RewardTable(alpha=0.1, beta=0.7, gamma=0.3), replay_start_state=start,
-                      replay_goal=np.array([1.3, 0.7, 0.5], np.float32))
-    trial = pb.TrialConfig(run_id="r1", episode=3, mode=pb.MODE_REPLAY, trial_index=2, episode_trials=8)
+    turn = TurnConfig(mode="offline", seed=9, teacher_steps=5, student_steps=6, learners=("intern",),
+                      rewards=RewardTable(alpha=0.1, beta=0.7, gamma=0.3), given_start_state=start,
+                      given_goal=np.array([1.3, 0.7, 0.5], np.float32))
+    trial = pb.TrialConfig(run_id="r1", episode=3, mode=pb.MODE_OFFLINE, trial_index=2, episode_trials=8)
     message = wire(codec.encode_env_config("fetch-reach", turn, trial))
     assert message.trial == trial
     decoded = codec.decode_env_config(message, ("intern",), fetch_reach.spec)
     assert decoded.rewards == turn.rewards  # doubles on the wire: 0.1 stays 0.1
-    assert decoded.replay_start_state == start
-    np.testing.assert_array_equal(decoded.replay_goal, turn.replay_goal)
-    assert (decoded.mode, decoded.seed, decoded.teacher_steps, decoded.student_steps) == ("replay", 9, 5, 6)
+    assert decoded.given_start_state == start
+    np.testing.assert_array_equal(decoded.given_goal, turn.given_goal)
+    assert (decoded.mode, decoded.seed, decoded.teacher_steps, decoded.student_steps) == ("offline", 9, 5, 6)
 
 
 def test_phase_end_and_final_observation_carry_the_outcome(fetch_reach: GoalTask):

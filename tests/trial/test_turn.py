@@ -99,7 +99,7 @@ def test_an_invalid_goal_skips_the_student(fetch_reach: GoalTask, monkeypatch: p
     assert outcome.rewards == {"teacher": -REWARDS.gamma}
 
 
-def test_the_intern_replays_the_students_goal_from_s0(fetch_reach: GoalTask):
+def test_the_intern_attempts_the_students_goal_from_s0(fetch_reach: GoalTask):
     machine = TurnMachine(fetch_reach, TurnConfig(mode="train", seed=5, teacher_steps=4, student_steps=3,
                                                   learners=("student", "intern"), rewards=REWARDS))
     ticks = play(machine, still_student)
@@ -126,13 +126,13 @@ def test_eval_turn_is_the_student_alone_on_a_seeded_random_goal(fetch_reach: Goa
     assert fetch_reach.is_valid_goal(goal_of(21))
 
 
-def test_replay_turn_restores_the_recorded_start_and_goal(fetch_reach: GoalTask):
+def test_an_offline_turn_restores_the_given_start_and_goal(fetch_reach: GoalTask):
     train = TurnMachine(fetch_reach, TurnConfig(mode="train", seed=9, teacher_steps=4, student_steps=3))
     original = play(train, random_policy(4))
-    replay = TurnMachine(fetch_reach, TurnConfig(
-        mode="replay", seed=0, teacher_steps=1, student_steps=3, learners=("intern",),
-        replay_start_state=train.outcome.start_state, replay_goal=train.outcome.goal))
-    ticks = play(replay, random_policy(4))
+    offline = TurnMachine(fetch_reach, TurnConfig(
+        mode="offline", seed=0, teacher_steps=1, student_steps=3, learners=("intern",),
+        given_start_state=train.outcome.start_state, given_goal=train.outcome.goal))
+    ticks = play(offline, random_policy(4))
     assert phases(ticks) == ["intern"] * 3 + [None]
     np.testing.assert_array_equal(ticks[0].observation.vector, original[0].observation.vector)
     np.testing.assert_array_equal(ticks[0].observation.desired_goal, train.outcome.goal)
@@ -143,7 +143,7 @@ def test_replay_turn_restores_the_recorded_start_and_goal(fetch_reach: GoalTask)
     (dict(mode="train", teacher_steps=0), "teacher_steps"),
     (dict(mode="train", learners=("intern",)), "need the student"),
     (dict(mode="eval", learners=("student", "intern")), "student alone"),
-    (dict(mode="replay"), "replay_start_state"),
+    (dict(mode="offline"), "given_start_state"),
     (dict(mode="train", learners=("teacher",)), "learners"),
 ])
 def test_bad_turn_configs_are_named(kwargs, message):

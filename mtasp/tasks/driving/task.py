@@ -14,7 +14,7 @@ geometry, no camera.
 
 Start states: :meth:`reset` draws a layout (obstacles and a collision-free spawn, car at rest)
 and returns its bytes. :meth:`restore` moves the bodies back (tens of microseconds, nothing is
-rebuilt), in this task or in a fresh one (a replay process): two rollouts from one start state
+rebuilt), in this task or in a fresh one (another process): two rollouts from one start state
 with the same actions are bitwise identical (see ``docs/driving.md``).
 """
 
