@@ -194,7 +194,7 @@ class MTASPConfig(ConfigBase):
     """One MT-ASP run: the task, the seed, and every algorithm setting."""
 
     task: str = "fetch-reach"
-    """Registered task name (``mtasp.tasks.TASK_NAMES``)."""
+    """A task of the task catalog (``mtasp.tasks.TASK_NAMES``)."""
     seed: int = 0
     """Seeds numpy, torch, the task's start states and every agent's exploration noise."""
     torch_threads: int = 1
@@ -213,7 +213,7 @@ class MTASPConfig(ConfigBase):
 
     def validate(self) -> None:
         if not self.task:
-            self.fail("task", "must name a registered task")
+            self.fail("task", "must name a task of the catalog")
         if self.seed < 0:
             self.fail("seed", f"must be >= 0, got {self.seed}")
         if self.torch_threads < 1:

@@ -1,5 +1,8 @@
 """Run metrics: CSV tables in the run folder and the same scalars in TensorBoard.
 
+(The embedded orchestrator's Prometheus metrics are another thing:
+:mod:`mtasp.embedded.orchestrator.prometheus`.)
+
 Two tables, both indexed by ``episode`` = the number of episodes trained so far:
 
 * ``metrics.csv``: one row per training episode (goals, rewards, coverage, policy lag,

@@ -48,8 +48,8 @@ class GoalTaskEnv(gym.Env):
     """A goal-conditioned Gymnasium env driving one :class:`GoalTask`.
 
     Args:
-        task: a registered task name (built with ``task_options``) or a task instance, which
-            the env then owns (``close`` closes it).
+        task: a name in the task catalog (:mod:`mtasp.tasks.catalog`; built with ``task_options``)
+            or a task instance, which the env then owns (``close`` closes it).
         horizon: steps before an episode is truncated.
         render_mode: ``None`` or ``"rgb_array"`` (the task's top-down ``render()``).
     """

@@ -11,7 +11,8 @@ Architecture, outside in:
   to completion on the event loop; sends are queued on per-stream ``streams.Outbox`` writers.
 - ``environment_link``, ``actor_link`` and ``datalog_link`` are the ends of the streams to
   the environment, the actors and the datalog; ``routing`` resolves receivers and aggregates
-  rewards; ``params`` loads and checks TrialParams; ``metrics`` holds the Prometheus metrics.
+  rewards; ``params`` loads and checks TrialParams; ``prometheus`` holds the Prometheus
+  metrics (a run's CSV and TensorBoard metrics are :mod:`mtasp.run.metrics`).
 
 docs/cogment-protocol-notes.md lists where this follows the official sources rather than
 the protocol page, and the few places where it deliberately differs.

@@ -19,7 +19,7 @@ from cogment.api import common_pb2, orchestrator_pb2_grpc
 from mtasp.embedded.orchestrator.client_actors import ClientActorServicer
 from mtasp.embedded.orchestrator.lifecycle import TrialLifecycleServicer
 from mtasp.embedded.orchestrator.params import ParamsError, load_default_params
-from mtasp.embedded.orchestrator.prometheus import Metrics
+from mtasp.embedded.orchestrator.prometheus import PrometheusMetrics
 from mtasp.embedded.orchestrator.server import GRPC_OPTIONS, Orchestrator
 from mtasp.embedded.serving import add_port, bind_host, serve_until_signal
 from mtasp.errors import UserError
@@ -111,9 +111,9 @@ def run(args: argparse.Namespace) -> int:
 
 async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParams, hooks: list[str],
                  status: StatusFile) -> None:
-    metrics = Metrics()
+    prometheus = PrometheusMetrics()
     try:
-        orchestrator = Orchestrator(default_params, hooks, args.gc_frequency, metrics)
+        orchestrator = Orchestrator(default_params, hooks, args.gc_frequency, prometheus)
     except ParamsError as error:
         raise UserError(f"--pre_trial_hooks: {error}") from None
     server = grpc.aio.server(options=GRPC_OPTIONS)
@@ -126,7 +126,7 @@ async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParam
     except OSError as error:
         raise UserError(str(error)) from None
     if args.prometheus_port:
-        metrics.serve(args.prometheus_port, bind_host())
+        prometheus.serve(args.prometheus_port, bind_host())
     orchestrator.start()
 
     def started() -> None:

@@ -10,7 +10,7 @@ if TYPE_CHECKING:
     from mtasp.embedded.orchestrator.trial import Trial
 
 
-class Metrics:
+class PrometheusMetrics:
     """The orchestrator's metrics, in their own registry (served only with --prometheus_port)."""
 
     def __init__(self) -> None:

@@ -11,7 +11,7 @@ import grpc
 from cogment.api import common_pb2, hooks_pb2, hooks_pb2_grpc, orchestrator_pb2
 
 from mtasp.embedded.orchestrator.params import ParamsError, check_params, resolve_endpoint
-from mtasp.embedded.orchestrator.prometheus import Metrics
+from mtasp.embedded.orchestrator.prometheus import PrometheusMetrics
 from mtasp.embedded.orchestrator.trial import ENDED, Trial
 
 log = logging.getLogger("mtasp.orchestrator")
@@ -71,12 +71,12 @@ class Orchestrator:
     """Holds the trials; the gRPC services (lifecycle.py, client_actors.py) call into it."""
 
     def __init__(self, default_params: common_pb2.TrialParams, pre_trial_hooks: list[str],
-                 gc_frequency: int = 10, metrics: Metrics | None = None) -> None:
+                 gc_frequency: int = 10, prometheus: PrometheusMetrics | None = None) -> None:
         self.default_params = default_params
         self.hook_addresses = [_hook_address(url) for url in pre_trial_hooks]
         self.gc_frequency = max(1, gc_frequency)
         self._gc_countdown = self.gc_frequency
-        self.metrics = metrics or Metrics()
+        self.prometheus = prometheus or PrometheusMetrics()
         self.channels = ChannelPool()
         self.trials: dict[str, Trial] = {}
         self.watchers: list[Watcher] = []
@@ -93,8 +93,8 @@ class Orchestrator:
             return ""
         self._collect_garbage_maybe()
         trial = self.trials[trial_id] = Trial(self, trial_id, user_id)
-        self.metrics.trials_started.inc()
-        self.metrics.trials_known.set(len(self.trials))
+        self.prometheus.trials_started.inc()
+        self.prometheus.trials_known.set(len(self.trials))
         try:
             if request.HasField("params"):
                 params = common_pb2.TrialParams()
@@ -137,8 +137,8 @@ class Orchestrator:
         for trial_id in ended:
             del self.trials[trial_id]
         self._terminate_stale()
-        self.metrics.gc_duration.observe(time.perf_counter() - started)
-        self.metrics.trials_known.set(len(self.trials))
+        self.prometheus.gc_duration.observe(time.perf_counter() - started)
+        self.prometheus.trials_known.set(len(self.trials))
         log.debug("garbage collection: %d ended trials purged", len(ended))
 
     def _terminate_stale(self) -> None:

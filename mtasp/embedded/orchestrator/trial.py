@@ -275,7 +275,7 @@ class Trial:
         self._environment().dispatch_actions(message, last)
         now = time.perf_counter()
         if self._tick_started:
-            self.orchestrator.metrics.tick_duration.observe(now - self._tick_started)
+            self.orchestrator.prometheus.tick_duration.observe(now - self._tick_started)
         self._tick_started = now
 
     def _action_set(self) -> environment_pb2.EnvRunTrialInput:
@@ -474,7 +474,7 @@ class Trial:
         if new_state == ENDED:
             self.end_ns = time.time_ns()
             self._flush_samples()
-            self.orchestrator.metrics.trial_ended(self)
+            self.orchestrator.prometheus.trial_ended(self)
 
     def _cancel_timers(self) -> None:
         for timer in self._timers:

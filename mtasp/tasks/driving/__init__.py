@@ -1,6 +1,6 @@
 """The PyBullet driving simulator: a car in a walled arena, driven to (x, y) goals.
 
-Tasks (registered in :mod:`mtasp.tasks.catalog`):
+Tasks (listed in the task catalog, :mod:`mtasp.tasks.catalog`):
 
 * ``driving-block`` - randomised box obstacles (count and size configurable);
 * ``driving-racetrack`` - a closed track between an inner and an outer wall.
