@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup spec check-spec lint typecheck test train clean
+.PHONY: setup spec check-spec lint typecheck test test-fast train clean
 
 setup: $(STAMP) spec
 
@@ -31,8 +31,14 @@ lint: $(STAMP)
 typecheck: setup
 	$(VENV)/bin/mypy
 
+# The full suite (CI): every test, the learning and whole-app runs included.
 test: setup lint check-spec typecheck
 	$(VENV)/bin/pytest
+
+# The inner loop (under 2 minutes): everything but the tests marked slow (> ~20 s each:
+# learning runs, whole-app runs as processes, the compose run).
+test-fast: setup lint check-spec
+	$(VENV)/bin/pytest -m "not slow" -q
 
 train: setup
 	$(VENV)/bin/mtasp train --preset fetch-reach-quick --run-dir runs/quickstart --overwrite

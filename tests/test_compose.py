@@ -402,6 +402,7 @@ class LocalCompose:
                          for name in (names or list(self.processes)) if name in self.processes)
 
 
+@pytest.mark.slow
 def test_compose_services_run_a_training_run_locally(tmp_path: Path) -> None:
     runs, config_file = tmp_path / "runs", tmp_path / "tiny.yaml"
     runs.mkdir()
