@@ -201,11 +201,13 @@ class TrialWatcher:
             self._ended[trial_id] = future
         return future
 
-    def forget(self, trial_id: str) -> None:
-        """Stop expecting ``trial_id`` (its start failed); its future is cancelled."""
-        future = self._ended.pop(trial_id, None)
-        if future is not None:
+    def forget(self, trial_id: str, future: asyncio.Future) -> None:
+        """Stop expecting ``trial_id`` (its start failed): ``future`` is cancelled, or its failure read."""
+        self._ended.pop(trial_id, None)
+        if not future.done():
             future.cancel()
+        elif not future.cancelled():
+            future.exception()  # read, so that no "exception was never retrieved" is logged
 
     async def _watch(self) -> None:
         reason = self.LOST
@@ -413,13 +415,13 @@ class Launcher:
             trial_id = await self.controller.start_trial(trial_id_requested=plan.trial_id,
                                                          trial_params=params)
         except grpc.aio.AioRpcError as error:
-            watcher.forget(plan.trial_id)
+            watcher.forget(plan.trial_id, ended)
             raise UserError(f"the orchestrator refused trial {plan.trial_id}: {error.details()}") from None
         except BaseException:
-            watcher.forget(plan.trial_id)
+            watcher.forget(plan.trial_id, ended)
             raise
         if trial_id != plan.trial_id:
-            watcher.forget(plan.trial_id)
+            watcher.forget(plan.trial_id, ended)
             raise UserError(f"the orchestrator did not start trial {plan.trial_id} (is the id already used?)")
         self._in_flight.add(trial_id)
         self.stats.trials_started += 1

@@ -127,3 +127,20 @@ def test_race_times_out():
 
     with pytest.raises(TimeoutError):
         run(main())
+
+
+def test_a_trial_whose_start_failed_after_the_watch_died_leaves_no_unretrieved_exception():
+    unretrieved = []
+
+    async def main():
+        asyncio.get_running_loop().set_exception_handler(lambda loop, context: unretrieved.append(context))
+        controller, watcher = await watching()
+        ended = watcher.expect("t1")
+        controller.stop_stream()
+        await asyncio.sleep(0.01)       # the watch died: ended holds its failure
+        watcher.forget("t1", ended)     # ... and the trial's start failed: no one awaits it
+        await watcher.close()
+
+    run(main())
+    gc.collect()
+    assert unretrieved == []
