@@ -1,4 +1,4 @@
-"""Interns: the turn without an intern, the lease, the offline schedule, and both interns end to end.
+"""Interns end to end, and their command-line errors (unit tests: tests/trial, tests/intern).
 
 The live intern attaches to a real ``mtasp train`` run as a client actor (separate
 processes on 127.0.0.1), is killed with SIGKILL, attaches again and stays to the end; the
@@ -14,116 +14,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
-from mtasp.config.base import to_dict
-from mtasp.config.run import load_run_config
 from mtasp.intern import lease
-from mtasp.intern.offline import recorded_episodes
-from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
-from mtasp.trial.turn import TurnConfig, TurnMachine
 from tests.distributed.test_end_to_end import QUICK, mtasp, rows
 from tests.helpers.services import REPO, wait_until
+from tests.intern.test_offline import _write_dataset
 
 pytest.importorskip("gymnasium_robotics")
-
-
-# --------------------------------------------------------------------------- the turn without its intern
-
-
-def _train_turn(task, seed: int = 3) -> TurnMachine:
-    machine = TurnMachine(task, TurnConfig("train", seed, teacher_steps=2, student_steps=3,
-                                           learners=("student", "intern")))
-    return machine
-
-
-def _play(machine: TurnMachine, tick, action, until=None):
-    while not tick.done and tick.role != until:
-        tick = machine.step(action)
-    return tick
-
-
-def test_an_intern_that_leaves_before_its_phase_is_not_attempted(fetch_reach):
-    machine = _train_turn(fetch_reach)
-    tick = machine.start()
-    assert machine.leave("intern") is None  # not acting: its phase is dropped
-    tick = _play(machine, tick, np.zeros(fetch_reach.spec.action.size, np.float32))
-    outcome = machine.outcome
-    if outcome.goal_valid:
-        assert outcome.attempted == {"student": True, "intern": False}
-        assert "intern" not in outcome.rewards
-        assert outcome.steps["intern"] == 0
-
-
-def test_an_intern_that_leaves_mid_phase_ends_it_truncated_and_the_turn_ends(fetch_reach):
-    zero = np.zeros(fetch_reach.spec.action.size, np.float32)
-    away = np.full(fetch_reach.spec.action.size, 0.5, np.float32)  # the teacher's goal is not s0's
-    for seed in range(10):  # a seed whose teacher goal is valid, so the intern plays
-        machine = _train_turn(fetch_reach, seed)
-        tick = _play(machine, machine.start(), away, until="intern")
-        if tick.role == "intern":
-            break
-    else:
-        pytest.skip("no valid teacher goal in 10 seeds")
-    tick = machine.step(zero)
-    left = machine.leave("intern")
-    assert left is not None
-    assert left.done
-    assert left.ended.role == "intern"
-    assert left.ended.truncated
-    assert not left.ended.terminated
-    assert machine.outcome.steps["intern"] == 1
-    assert machine.outcome.success["intern"] is False
-    with pytest.raises(ValueError, match="optional learner"):
-        machine.leave("student")
-
-
-# --------------------------------------------------------------------------- the lease
-
-
-def test_the_lease_is_fresh_until_its_ttl_and_only_for_its_run(tmp_path: Path):
-    assert not lease.intern_attached(tmp_path, "run-a")
-    held = lease.write_lease(tmp_path, "run-a", ttl_s=30.0)
-    assert lease.intern_attached(tmp_path, "run-a")
-    assert not lease.intern_attached(tmp_path, "run-b")
-    assert not held.fresh(now=held.refreshed + 30.0)
-    assert held.fresh(now=held.refreshed + 29.0)
-    lease.release_lease(tmp_path)
-    assert not lease.lease_path(tmp_path).exists()
-
-
-# --------------------------------------------------------------------------- offline: schedule and bad input
-
-
-def _write_dataset(run_dir: Path, episodes: int, per_episode: int, overrides: list[str],
-                   task_name: str = "fetch-reach", invalid_every: int = 0) -> Path:
-    """A run folder holding a config and a goal dataset of random valid goals from real s0."""
-    from mtasp.tasks.catalog import make_task
-
-    run_dir.mkdir(parents=True, exist_ok=True)
-    config = load_run_config("fetch-reach-quick", None, overrides)
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
-    task, rng = make_task(task_name), np.random.default_rng(1)
-    with GoalDatasetWriter(run_dir / "goals.jsonl") as writer:
-        for episode in range(episodes):
-            for i in range(per_episode):
-                s0 = task.reset(int(rng.integers(2**31)))
-                valid = not (invalid_every and i % invalid_every == 0)
-                writer.append([GoalRecord(episode=episode, teacher=i % 2, trial=f"src-e{episode:05d}-{i:04d}",
-                                          start_state=s0, goal=task.sample_random_goal(rng), valid=valid)])
-    task.close()
-    return run_dir
-
-
-def test_recorded_episodes_keep_the_recorded_order_and_skip_invalid_goals(tmp_path: Path):
-    from mtasp.run.goal_dataset import read_goal_dataset
-
-    source = _write_dataset(tmp_path / "src", episodes=3, per_episode=3, overrides=[], invalid_every=3)
-    episodes = recorded_episodes(read_goal_dataset(source))
-    assert [[r.trial for r in goals] for goals in episodes] == [
-        [f"src-e{e:05d}-{i:04d}" for i in (1, 2)] for e in range(3)]
 
 
 def test_from_goals_without_a_dataset_names_the_missing_file(tmp_path: Path):

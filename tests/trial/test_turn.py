@@ -166,3 +166,52 @@ def test_a_turn_has_no_outcome_before_it_starts(fetch_reach: GoalTask):
         _ = machine.outcome
     machine.start()
     assert machine.outcome.require_goal().shape == fetch_reach.spec.goal.shape
+
+
+# --- the turn without its (optional) intern ----------------------------------------------
+
+def _train_turn(task, seed: int = 3) -> TurnMachine:
+    machine = TurnMachine(task, TurnConfig("train", seed, teacher_steps=2, student_steps=3,
+                                           learners=("student", "intern")))
+    return machine
+
+
+def _play(machine: TurnMachine, tick, action, until=None):
+    while not tick.done and tick.role != until:
+        tick = machine.step(action)
+    return tick
+
+
+def test_an_intern_that_leaves_before_its_phase_is_not_attempted(fetch_reach):
+    machine = _train_turn(fetch_reach)
+    tick = machine.start()
+    assert machine.leave("intern") is None  # not acting: its phase is dropped
+    tick = _play(machine, tick, np.zeros(fetch_reach.spec.action.size, np.float32))
+    outcome = machine.outcome
+    if outcome.goal_valid:
+        assert outcome.attempted == {"student": True, "intern": False}
+        assert "intern" not in outcome.rewards
+        assert outcome.steps["intern"] == 0
+
+
+def test_an_intern_that_leaves_mid_phase_ends_it_truncated_and_the_turn_ends(fetch_reach):
+    zero = np.zeros(fetch_reach.spec.action.size, np.float32)
+    away = np.full(fetch_reach.spec.action.size, 0.5, np.float32)  # the teacher's goal is not s0's
+    for seed in range(10):  # a seed whose teacher goal is valid, so the intern plays
+        machine = _train_turn(fetch_reach, seed)
+        tick = _play(machine, machine.start(), away, until="intern")
+        if tick.role == "intern":
+            break
+    else:
+        pytest.skip("no valid teacher goal in 10 seeds")
+    tick = machine.step(zero)
+    left = machine.leave("intern")
+    assert left is not None
+    assert left.done
+    assert left.ended.role == "intern"
+    assert left.ended.truncated
+    assert not left.ended.terminated
+    assert machine.outcome.steps["intern"] == 1
+    assert machine.outcome.success["intern"] is False
+    with pytest.raises(ValueError, match="optional learner"):
+        machine.leave("student")

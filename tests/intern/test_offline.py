@@ -1,0 +1,45 @@
+"""The offline intern's schedule (mtasp.intern.offline): recorded episodes, in order, valid goals only."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from mtasp.config.base import to_dict
+from mtasp.config.run import load_run_config
+from mtasp.intern.offline import recorded_episodes
+from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
+
+pytest.importorskip("gymnasium_robotics")
+
+
+def _write_dataset(run_dir: Path, episodes: int, per_episode: int, overrides: list[str],
+                   task_name: str = "fetch-reach", invalid_every: int = 0) -> Path:
+    """A run folder holding a config and a goal dataset of random valid goals from real s0."""
+    from mtasp.tasks.catalog import make_task
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = load_run_config("fetch-reach-quick", None, overrides)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
+    task, rng = make_task(task_name), np.random.default_rng(1)
+    with GoalDatasetWriter(run_dir / "goals.jsonl") as writer:
+        for episode in range(episodes):
+            for i in range(per_episode):
+                s0 = task.reset(int(rng.integers(2**31)))
+                valid = not (invalid_every and i % invalid_every == 0)
+                writer.append([GoalRecord(episode=episode, teacher=i % 2, trial=f"src-e{episode:05d}-{i:04d}",
+                                          start_state=s0, goal=task.sample_random_goal(rng), valid=valid)])
+    task.close()
+    return run_dir
+
+
+def test_recorded_episodes_keep_the_recorded_order_and_skip_invalid_goals(tmp_path: Path):
+    from mtasp.run.goal_dataset import read_goal_dataset
+
+    source = _write_dataset(tmp_path / "src", episodes=3, per_episode=3, overrides=[], invalid_every=3)
+    episodes = recorded_episodes(read_goal_dataset(source))
+    assert [[r.trial for r in goals] for goals in episodes] == [
+        [f"src-e{e:05d}-{i:04d}" for i in (1, 2)] for e in range(3)]
