@@ -111,11 +111,13 @@ def reserve_port(host: str = "127.0.0.1") -> PortReservation:
     return PortReservation(sock, sock.getsockname()[1])
 
 
-def terminate(process: subprocess.Popen, timeout_s: float) -> int:
-    """SIGTERM ``process`` if it runs, then SIGKILL if it does not exit within ``timeout_s``;
-    its exit status."""
+def terminate(process: subprocess.Popen, timeout_s: float, sig: int = signal.SIGTERM,
+              signalled: bool = False) -> int:
+    """Send ``sig`` to ``process`` if it runs (unless it was ``signalled`` already), then SIGKILL
+    it if it does not exit within ``timeout_s``; its exit status."""
     if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
+        if not signalled:
+            process.send_signal(sig)
         try:
             process.wait(timeout_s)
         except subprocess.TimeoutExpired:

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from mtasp.errors import UserError
-from mtasp.stack.processes import ServiceProcess, Stack
+from mtasp.stack.processes import ServiceProcess, Stack, terminate
 
 RESTARTABLE = ("environment", "actors")
 SERVICE_LOST = 3            # mtasp train's exit status when a service is gone for good
@@ -74,12 +74,4 @@ def stop_launcher(launcher: subprocess.Popen, interrupted: bool = False) -> None
 
     ``interrupted``: it already got the SIGINT (a Ctrl-C reaches its process group too).
     """
-    if launcher.poll() is not None:
-        return
-    if not interrupted:
-        launcher.send_signal(signal.SIGINT)
-    try:
-        launcher.wait(LAUNCHER_GRACE_S)
-    except subprocess.TimeoutExpired:
-        launcher.kill()
-        launcher.wait()
+    terminate(launcher, LAUNCHER_GRACE_S, signal.SIGINT, signalled=interrupted)
