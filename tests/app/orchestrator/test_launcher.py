@@ -178,3 +178,14 @@ def test_trials_that_cannot_be_terminated_are_logged_with_their_ids(caplog):
     run(main())
     warnings = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
     assert any("t1, t2" in message and "orchestrator gone" in message for message in warnings), warnings
+
+
+def test_a_trial_the_orchestrator_refuses_stops_the_round_naming_it():
+    async def trainer(round: Round, done: asyncio.Future) -> None:
+        await asyncio.Future()  # nothing ends: the refusal alone must stop the round
+
+    game = Round(retries=2)
+    game.controller.refuse.add(E0[1])
+    with pytest.raises(UserError, match=r"the orchestrator refused trial r1-e00000-0001: already used"):
+        run(game.run(trainer))
+    assert game.controller.started == [E0[0]]
