@@ -108,6 +108,16 @@ def _start_intern(run_dir: Path, log: Path) -> subprocess.Popen:
                                 env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
+def _lease_passed_to(intern: subprocess.Popen, run_dir: Path, run_id: str) -> bool:
+    """Whether ``intern`` holds the run's lease yet; until it does, this process holds it."""
+    held = lease.read_lease(run_dir)
+    if held is not None and held.pid == intern.pid:
+        return True
+    if intern.poll() is None:
+        lease.write_lease(run_dir, run_id)
+    return False
+
+
 @pytest.mark.slow
 def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_run(tmp_path: Path):
     run_dir = tmp_path / "run"
@@ -141,7 +151,12 @@ def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_r
         interns[0].send_signal(signal.SIGKILL)
         interns[0].wait(30)
         # Attach again; this one stays until the run ends, and scores itself at each evaluation.
+        # Until it holds the lease the test holds it for it: each training trial then waits for
+        # an intern to join (docs/interns.md), so the run cannot end before this one attaches.
         interns.append(_start_intern(run_dir, log))
+        run_id = _json(run_dir / "run.json")["run_id"]
+        wait_until(lambda: _lease_passed_to(interns[1], run_dir, run_id) or train.poll() is not None, 120,
+                   "the second intern's lease")
         _, stderr = train.communicate(timeout=240)
         assert train.returncode == 0, stderr
         assert interns[1].wait(60) == 0, log.read_text()[-3000:]
