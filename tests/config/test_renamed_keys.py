@@ -28,7 +28,8 @@ def test_a_set_override_with_an_old_key_names_the_new_one():
 
 def test_the_new_keys_are_read():
     config = load_run_config(overrides=["offline.goals=x/goals.jsonl", "checkpoint.buffer_tail=10"])
-    assert config.offline.goals == "x/goals.jsonl" and config.checkpoint.buffer_tail == 10
+    assert config.offline.goals == "x/goals.jsonl"
+    assert config.checkpoint.buffer_tail == 10
 
 
 def test_an_unknown_key_is_still_unknown():

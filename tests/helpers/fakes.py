@@ -37,12 +37,20 @@ class FakeController:
 
     def __post_init__(self) -> None:
         self.events: asyncio.Queue = asyncio.Queue()
+        self._start = asyncio.Event()
 
     async def start_trial(self, trial_id_requested: str, trial_params: Any) -> str:
         if trial_id_requested in self.refuse:
             raise FakeRpcError(grpc.StatusCode.ALREADY_EXISTS, "already used")
         self.started.append(trial_id_requested)
+        self._start.set()
         return trial_id_requested
+
+    async def wait_started(self, trial_id: str) -> None:
+        """Return once ``trial_id`` has been started."""
+        while trial_id not in self.started:
+            self._start.clear()
+            await self._start.wait()
 
     async def terminate_trial(self, ids: list[str], hard: bool = False) -> None:
         self.terminated += ids

@@ -64,4 +64,5 @@ def test_the_lease_is_written_and_released_off_the_event_loop(tmp_path, monkeypa
             attached.metrics.close()
 
     asyncio.run(asyncio.wait_for(main(), 10))
-    assert len(writers) == 2 and threading.main_thread() not in writers
+    assert len(writers) == 2
+    assert threading.main_thread() not in writers

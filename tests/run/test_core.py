@@ -123,7 +123,8 @@ def test_the_policy_lag_counts_from_the_published_weights_not_the_learners_live_
         return row
 
     row = asyncio.run(asyncio.wait_for(main(), 60))
-    assert row["policy_lag_max"] == 0 and row["policy_lag_mean"] == 0.0
+    assert row["policy_lag_max"] == 0
+    assert row["policy_lag_mean"] == 0.0
 
 
 def test_an_episode_is_announced_once_its_training_and_evaluation_rounds_are_in(tmp_path: Path):
@@ -141,7 +142,8 @@ def test_an_episode_is_announced_once_its_training_and_evaluation_rounds_are_in(
     assert [a.episode for a in published] == [0, 1]
     assert published[-1].versions["student"] > published[0].versions["student"]
     assert "success_rate" in published[-1].summary
-    assert core.episode == 1 and core.trial_report.evaluated == ["0/student"]
+    assert core.episode == 1
+    assert core.trial_report.evaluated == ["0/student"]
 
 
 def test_the_cores_file_writes_run_off_the_event_loop(tmp_path: Path, monkeypatch):
@@ -173,5 +175,6 @@ def test_the_cores_file_writes_run_off_the_event_loop(tmp_path: Path, monkeypatc
         await run.core.close()
 
     asyncio.run(asyncio.wait_for(main(), 60))
-    assert (tmp_path / "plot.png").is_file() and (tmp_path / "goals.jsonl").stat().st_size > 0
+    assert (tmp_path / "plot.png").is_file()
+    assert (tmp_path / "goals.jsonl").stat().st_size > 0
     assert on_loop == []

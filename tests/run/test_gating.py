@@ -42,7 +42,8 @@ def test_rounds_of_other_modes_episodes_and_agents_fill_apart():
 def test_an_episode_trained_beside_an_evaluation_round_waits_for_it():
     gate = EpisodeGate(config())  # eval_every = 2: a round on the weights of episode 0, 2, 4...
     gate.trained(TrainedEpisode(1, {"coverage": 0.5}))
-    assert gate.take_ready() is None and gate.ready is not None
+    assert gate.take_ready() is None
+    assert gate.ready is not None
     gate.round_evaluated(0, "student")
     ready = gate.take_ready()
     assert ready == TrainedEpisode(1, {"coverage": 0.5})

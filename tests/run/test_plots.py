@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from mtasp.run.metrics import MetricsLog
@@ -38,18 +38,8 @@ def test_plotting_leaves_the_processs_matplotlib_backend_alone(tmp_path: Path):
 
 def test_plots_drawn_on_several_threads_at_once_are_whole(tmp_path: Path):
     runs = [a_run(tmp_path / f"run{i}") for i in range(3)]
-    errors: list[BaseException] = []
-
-    def draw(run: Path) -> None:
-        try:
-            plot_run(run)
-        except BaseException as error:  # collected: the assertion below names it
-            errors.append(error)
-
-    threads = [threading.Thread(target=draw, args=(run,)) for run in runs]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join(60)
-    assert errors == []
+    with ThreadPoolExecutor(len(runs)) as pool:
+        drawn = [pool.submit(plot_run, run) for run in runs]
+        for future in drawn:
+            future.result(timeout=60)  # a plot that failed on its thread raises here
     assert all((run / "plot.png").read_bytes()[:8] == PNG for run in runs)

@@ -90,7 +90,8 @@ def test_a_checkpoint_keeps_the_metrics_of_its_episodes_and_the_evaluations_befo
         metrics.add("eval", {"episode": episode, "success_rate": 0.5})
     metrics.close()
     point = plan_resume(tmp_path, config.task)
-    assert point.has_checkpoint and point.episode == 2
+    assert point.has_checkpoint
+    assert point.episode == 2
     assert [r.trial for r in point.goals] == ["t0", "t1", "t2"]
     assert [row["episode"] for row in point.rows["metrics"]] == ["1", "2"]
     assert [row["episode"] for row in point.rows["eval"]] == ["0"]

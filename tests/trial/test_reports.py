@@ -31,7 +31,8 @@ def test_the_termination_reason_is_read_from_the_orchestrators_event():
     assert termination_reason(["x", "Forced termination: Environment [env] stream failure"]) == (
         "Environment [env] stream failure")
     assert termination_reason(["Forced termination"]) == "Forced termination"
-    assert termination_reason(None) is None and termination_reason(["other"]) is None
+    assert termination_reason(None) is None
+    assert termination_reason(["other"]) is None
 
 
 def test_the_follower_waits_for_the_trials_it_is_asked_about():
@@ -50,7 +51,8 @@ def test_the_follower_waits_for_the_trials_it_is_asked_about():
         return lost, evaluated
 
     lost, evaluated = run(main())
-    assert lost == [LOST] and evaluated == [True]
+    assert lost == [LOST]
+    assert evaluated == [True]
 
 
 def test_the_follower_sees_a_report_published_before_it_started():

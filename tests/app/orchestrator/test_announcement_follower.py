@@ -35,7 +35,7 @@ def test_without_the_trainers_model_the_run_and_the_trainer_do_not_belong_togeth
     async def main():
         await AnnouncementFollower(FakeRegistry(), "r1").start(1.0)
 
-    with pytest.raises(UserError, match="the model registry has no r1.student"):
+    with pytest.raises(UserError, match=r"the model registry has no r1\.student"):
         run(main())
 
 
@@ -84,7 +84,7 @@ def test_a_lost_registry_fails_the_wait():
     async def lost(registry: FakeRegistry) -> None:
         registry.break_stream(MODEL, FakeRpcError())
 
-    with pytest.raises(UserError, match="lost the model registry while following r1.student"):
+    with pytest.raises(UserError, match=r"lost the model registry while following r1\.student"):
         wait_for_episode_1_while(lost)
 
 

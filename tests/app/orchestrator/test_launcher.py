@@ -69,8 +69,7 @@ class Round:
         return result, self.controller.started
 
     async def started(self, trial_id: str) -> None:
-        while trial_id not in self.controller.started:
-            await asyncio.sleep(0.001)
+        await self.controller.wait_started(trial_id)
 
     async def end_first_attempts(self) -> None:
         """Once both trials of the round started, they end (their records may still be lost)."""
@@ -116,7 +115,8 @@ def test_a_trial_lost_more_often_than_the_retries_allow_stops_the_run():
     with pytest.raises(UserError, match=r"trial r1-e00000-0000-r1 was lost .*tried 2 times "
                                         r"\(launcher.trial_retries = 1\)"):
         run(game.run(trainer))
-    assert game.launcher.stats.trials_lost == 2 and game.launcher.stats.retries == 1
+    assert game.launcher.stats.trials_lost == 2
+    assert game.launcher.stats.retries == 1
 
 
 def test_with_no_retries_the_first_lost_trial_stops_the_run():
@@ -138,7 +138,9 @@ def test_a_lost_trial_of_another_round_is_not_retried():
 
     game = Round(retries=2)
     result, started = run(game.run(trainer))
-    assert result == "in" and started == E0 and game.launcher.stats.retries == 0
+    assert result == "in"
+    assert started == E0
+    assert game.launcher.stats.retries == 0
 
 
 def test_the_interns_lease_is_read_off_the_event_loop(tmp_path, monkeypatch):
@@ -161,7 +163,8 @@ def test_the_interns_lease_is_read_off_the_event_loop(tmp_path, monkeypatch):
     game = Round(retries=0)
     game.launcher.run_dir = tmp_path
     run(game.run(trainer))
-    assert len(readers) == 2 and threading.main_thread() not in readers
+    assert len(readers) == 2
+    assert threading.main_thread() not in readers
 
 
 def test_trials_that_cannot_be_terminated_are_logged_with_their_ids(caplog):

@@ -37,15 +37,19 @@ def written_with(error: BaseException) -> tuple[list[str], bool]:
 def test_a_peer_that_went_away_breaks_the_stream_quietly(caplog):
     caplog.set_level(logging.INFO, "mtasp.orchestrator")
     failures, broken = written_with(FakeRpcError(grpc.StatusCode.UNAVAILABLE, "gone"))
-    assert broken and failures == ["write failed: UNAVAILABLE: gone"]
+    assert broken
+    assert failures == ["write failed: UNAVAILABLE: gone"]
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
 
 
 def test_an_unexpected_write_error_is_logged_with_the_stream_and_its_traceback(caplog):
     failures, broken = written_with(ValueError("not a message"))
-    assert broken and failures == ["write failed: ValueError('not a message')"]
+    assert broken
+    assert failures == ["write failed: ValueError('not a message')"]
     errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
-    assert errors and "t1/env" in errors[0].getMessage() and errors[0].exc_info is not None
+    assert errors
+    assert "t1/env" in errors[0].getMessage()
+    assert errors[0].exc_info is not None
 
 
 def environment_run(error: BaseException, monkeypatch) -> BaseException:
@@ -68,7 +72,8 @@ def environment_run(error: BaseException, monkeypatch) -> BaseException:
 
 def test_an_environment_init_that_fails_as_expected_is_not_a_traceback(caplog, monkeypatch):
     failure = environment_run(EnvironmentInitError("end of stream before init data"), monkeypatch)
-    assert isinstance(failure, EnvironmentInitError) and "end of stream" in str(failure)
+    assert isinstance(failure, EnvironmentInitError)
+    assert "end of stream" in str(failure)
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
 
 
@@ -76,7 +81,9 @@ def test_an_environment_init_that_fails_unexpectedly_is_logged_and_still_ends_th
     failure = environment_run(KeyError("impl"), monkeypatch)
     assert isinstance(failure, EnvironmentInitError)
     errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
-    assert errors and "t1" in errors[0].getMessage() and errors[0].exc_info is not None
+    assert errors
+    assert "t1" in errors[0].getMessage()
+    assert errors[0].exc_info is not None
 
 
 def test_an_actor_that_is_not_ready_is_one_that_failed_its_init_or_timed_out():
