@@ -222,10 +222,12 @@ class TrainerCore:
         outcome = record.require_outcome()
         if outcome.teacher_index < 0 or outcome.goal is None:
             return
-        self._goal_records += await self._io(self.goals.append, [GoalRecord(
+        # Awaited first, then added: other trials' records run meanwhile (no lost update).
+        appended = await self._io(self.goals.append, [GoalRecord(
             episode=record.episode, teacher=outcome.teacher_index, trial=record.trial_id,
             start_state=outcome.start_state, goal=outcome.goal, valid=outcome.goal_valid,
             reason=outcome.invalid_reason, student_success=outcome.success.get("student", False))])
+        self._goal_records += appended
         if outcome.goal_valid:
             self._teacher_goals[outcome.teacher_index].append(outcome.goal)
 

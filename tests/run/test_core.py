@@ -178,3 +178,23 @@ def test_the_cores_file_writes_run_off_the_event_loop(tmp_path: Path, monkeypatc
     assert (tmp_path / "plot.png").is_file()
     assert (tmp_path / "goals.jsonl").stat().st_size > 0
     assert on_loop == []
+
+
+def test_trials_recorded_at_once_are_all_counted_in_the_checkpoint(tmp_path: Path):
+    # The datalog hands the core its trials concurrently; the goal dataset's appends run on the
+    # I/O thread meanwhile. The checkpoint must vouch for every goal written, no more, no less.
+    from mtasp.run.goal_dataset import read_goal_dataset
+
+    async def main():
+        run = Harness(tmp_path)
+        await run.start()
+        plans = training_trials(run.config, "r1", 0)
+        await asyncio.gather(*(run.core.record(run.train_record(plan)) for plan in plans))
+        state = run.core._trainer_state()
+        await run.core.close()
+        return state, len(plans)
+
+    state, trials = asyncio.run(asyncio.wait_for(main(), 60))
+    goals = read_goal_dataset(tmp_path)
+    assert state.goal_records == len(goals) == trials
+    assert state.goal_bytes == (tmp_path / "goals.jsonl").stat().st_size
