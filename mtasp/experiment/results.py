@@ -10,7 +10,7 @@
 * ``summary.json`` (written last: its presence marks the cell finished): the cell, the final
   budget on every axis, final success, AUC, the budget to sustained 90%, coverage, intern.
 
-No weights, replay or goal dataset: those stay in the work folder.
+No weights, replay buffers or goal dataset: those stay in the work folder.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Killed at any moment (Ctrl-C, ``kill -9``: the cells die with the runner), a rer
 * resumes a cell whose run folder has a checkpoint (``--resume``), from that checkpoint;
 * starts the others afresh (a run folder without a checkpoint is replaced).
 
-Offline-intern cells wait for their source cell (same seed), whose run folder they replay.
+Offline-intern cells wait for their source cell (same seed), whose run folder's recorded goals they train on.
 A failed cell is reported with its log and the others go on; the exit status is then 1.
 A result or run folder made with another config than the spec's now (an edited spec) is
 an error naming it, before anything runs: results of two configs never mix.
@@ -79,7 +79,7 @@ def command(grid: Grid, cell: Cell) -> list[str]:
     if cell.grid.kind == "offline":
         source = grid.run_dir(_source(grid, cell))
         if not (source / "goals.jsonl").is_file():
-            raise UserError(f"cell {cell.key} replays {source}/goals.jsonl, which is missing (the source "
+            raise UserError(f"cell {cell.key} trains on {source}/goals.jsonl, which is missing (the source "
                             f"cell's run folder is gone: remove {grid.result_dir(_source(grid, cell))} "
                             "to run it again)")
         return [*tool, "--from-goals", str(source), *fresh, *[f"--set={item}" for item in cell.overrides]]

@@ -166,7 +166,7 @@ class TrialRecorder:
             return record(outcome=None, rollout=None,
                           error=self._outcome.error or "the trial reported an incomplete outcome")
         outcome = codec.decode_outcome(self._outcome, self.spec)
-        if outcome.goal is None:  # every complete turn has one: the teacher's, or eval's / replay's
+        if outcome.goal is None:  # every complete turn has one: the teacher's, or eval's / offline's
             raise RecordError(f"trial {self.trial_id}: the outcome is complete but has no goal")
         phases = {role: self._checked_phase(role, outcome) for role in self._phases}
         rollout = Rollout(
