@@ -196,7 +196,8 @@ class MTASPConfig(ConfigBase):
     task: str = "fetch-reach"
     """A task of the task catalog (``mtasp.tasks.TASK_NAMES``)."""
     seed: int = 0
-    """Seeds numpy, torch, the task's start states and every agent's exploration noise."""
+    """Seeds numpy, torch, the task's start states, evaluation goals and every agent's exploration
+    noise, each through its own named stream (``mtasp.seeding``)."""
     torch_threads: int = 1
     """torch intra-op threads for the learner (1 is fastest for these small nets when cores are
     shared; see benchmarks/updates.py)."""

@@ -19,9 +19,8 @@ from mtasp.config.base import ConfigError, apply_overrides, from_dict, read_file
 from mtasp.config.run import RunConfig, load_run_config
 from mtasp.errors import UserError
 from mtasp.run.goal_dataset import FILE_NAME, GoalRecord, read_goal_dataset
-from mtasp.trial.plan import TrialPlan, derive_seed
-
-_OFFLINE_STREAM = 3  # seeds of offline trials (only their actors' noise uses them)
+from mtasp.seeding import derive_seed
+from mtasp.trial.plan import TrialPlan
 
 
 def recorded_episodes(records: list[GoalRecord]) -> list[list[GoalRecord]]:
@@ -49,7 +48,7 @@ def recorded_goal_trials(config: RunConfig, run_id: str, episode: int,
     """Episode ``episode``'s offline trials: one per recorded valid goal, in recorded order."""
     goals = episodes[episode]
     return [TrialPlan(trial_id=f"{run_id}-p{episode:05d}-{i:04d}", mode="offline", episode=episode, index=i,
-                      episode_trials=len(goals), seed=derive_seed(config.seed, _OFFLINE_STREAM, episode, i),
+                      episode_trials=len(goals), seed=derive_seed(config.seed, "offline-trials", episode, i),
                       start_state=record.start_state, goal=record.goal)
             for i, record in enumerate(goals)]
 

@@ -30,6 +30,7 @@ from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn, make_success_fn
 from mtasp.learning.td3 import TensorBatch
 from mtasp.roles import ROLES
+from mtasp.seeding import seed_sequence
 from mtasp.tasks.base import TaskSpec
 from mtasp.trial.rollout import Phase, Rollout
 
@@ -53,7 +54,9 @@ class MTASPLearner:
         # parallelism to pay off on shared cores (benchmarks/updates.py).
         torch.set_num_threads(config.torch_threads)
         torch.manual_seed(self.seed)  # network initialisation
-        streams = np.random.SeedSequence(self.seed).spawn(3)
+        # The learner's own stream: before, SeedSequence(seed).spawn(3)[0] was the very stream
+        # the in-process loop played from (its spawn(2)[0]), so hindsight replayed its draws.
+        streams = seed_sequence(self.seed, "learner").spawn(3)
         self.rng = np.random.default_rng(streams[0])
         self.rewards = RewardTable.from_config(config.curriculum, spec)
         self.scaler = ActionScaler(spec)

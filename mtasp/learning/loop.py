@@ -44,6 +44,7 @@ from mtasp.roles import learners as learner_roles
 from mtasp.run.goal_dataset import GoalRecord
 from mtasp.run.local import LocalRunFolder, LoopState
 from mtasp.run.metrics import budget_axes
+from mtasp.seeding import derive_seed, generator
 from mtasp.tasks.base import GoalTask, StartState, TaskObservation
 from mtasp.trial.plan import evaluation_seeds
 from mtasp.trial.rollout import Phase, Rollout
@@ -130,7 +131,10 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
         turn = TurnConfig("train", seed, *steps, learners=learners, rewards=rewards,
                           teacher_index=teacher_index)
     else:
-        start, goal = given if given is not None else (task.reset(seed), task.sample_random_goal(rng))
+        # A random goal from the turn's own goal stream, as in an evaluation turn: independent of
+        # s0 and of the exploration noise.
+        start, goal = given if given is not None else (task.reset(seed),
+                                                      task.sample_random_goal(generator(seed, "goal")))
         turn = TurnConfig("offline", seed, *steps, learners=learners, rewards=rewards,
                           given_start_state=start, given_goal=goal)
         teacher_index = -1
@@ -150,7 +154,7 @@ def evaluate(task: GoalTask, policy: Actor, episodes: int, steps: int, seeds: np
     role = "student"
     for seed in seeds[:episodes]:
         turn = TurnConfig("eval", int(seed), teacher_steps=1, student_steps=steps)
-        outcome, _ = run_turn(task, turn, {role: policy}, 0.0, np.random.default_rng(int(seed)))
+        outcome, _ = run_turn(task, turn, {role: policy}, 0.0, generator(int(seed), "actions"))
         successes += int(outcome.success.get(role, False))
     return successes / episodes
 
@@ -210,7 +214,11 @@ def _play_episode(task: GoalTask, actors: _Actors, config: MTASPConfig, episode:
         k = i // c.goals_per_teacher
         teacher = p[teacher_name(k)] if c.mode == "teachers" else None
         turn = (recorded[i].start_state, recorded[i].goal) if recorded is not None else None
-        rollout = collect_rollout(task, teacher, p["student"], c, seed=int(rng.integers(2**31)), rng=rng,
+        # The distributed plan's seeds (mtasp.trial.plan.training_trials / offline replay_trials):
+        # both paths play the same start states.
+        stream = "offline-trials" if recorded is not None else "train-trials"
+        seed = derive_seed(config.seed, stream, episode, i)
+        rollout = collect_rollout(task, teacher, p["student"], c, seed=seed, rng=rng,
                                   explore_sigma=config.td3.exploration_sigma, intern_policy=p.get("intern"),
                                   teacher_index=k, episode=episode, given=turn)
         actors.learner.observe(rollout)
@@ -253,8 +261,7 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
 
     algorithm = config.algorithm() if isinstance(config, RunConfig) else config
     learner = MTASPLearner(task.spec, algorithm, success_fn=task.is_success)
-    play_seeds, _ = np.random.SeedSequence(config.seed).spawn(2)
-    rng = np.random.default_rng(play_seeds)
+    rng = generator(config.seed, "in-process-play")  # exploration noise only
     # The same evaluation goals and start states at every evaluation (and in the distributed
     # run), so curves are comparable.
     eval_seeds = evaluation_seeds(config)

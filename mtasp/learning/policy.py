@@ -100,9 +100,8 @@ class RandomPolicy:
 
     It acts like a :class:`Policy` (same ``act`` signature, ``version`` 0) and ignores the
     observation, the exploration noise and the ``rng`` it is handed: its actions come from
-    its own generator, because :func:`mtasp.learning.loop.evaluate` hands every turn a
-    generator seeded like the turn's goal, and uniform actions drawn from that same stream
-    would point towards the goal.
+    its own generator (a stream of :mod:`mtasp.seeding` of the caller's choosing), never from
+    one that a turn's goal or start state is drawn from.
     """
 
     version = 0

@@ -30,6 +30,7 @@ Publishing goes through the ``publish`` callable, so tests can run the core with
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import time
@@ -63,6 +64,7 @@ Publish = Callable[[Mapping[str, bytes], Announcement], Awaitable[None]]
 Report = Callable[[TrialReport], Awaitable[None]]
 STATS_FILE = "trainer_stats.json"
 CHECKPOINT_DIR = DIR_NAME
+CLOSE_WAIT_S = 120.0  # how long close() lets an episode's updates finish
 
 
 class TrainerCore:
@@ -96,6 +98,7 @@ class TrainerCore:
         self._lags: list[int] = []
         self._learner_thread = Offload(1, "learner")
         self._io = Offload(1, "trainer-io")  # one thread: the files are written in the order asked
+        self._background: set[asyncio.Future] = set()  # episode completions that outlive their trial
         self._started = time.perf_counter() - state.wall_s
         self._episode_started = time.perf_counter()
         self.episode = state.episode        # episodes trained, checkpointed (if due) and published
@@ -139,6 +142,8 @@ class TrainerCore:
     async def close(self) -> None:
         """Write the final weights, the stats and the plot; release everything."""
         try:
+            if self._background:  # an episode still finishing (its trial's session is long gone)
+                await asyncio.wait(set(self._background), timeout=CLOSE_WAIT_S)
             if self.gate.ready is None and self._checkpointed != self.episode:  # checkpoint.every > 1
                 await self._learner_thread(self._save_checkpoint, self._trainer_state())
             await self._io(self._write_stats)
@@ -170,12 +175,39 @@ class TrainerCore:
         bucket = self.gate.add(record)
         if bucket is None:
             return
+        # Shielded: this runs inside the last trial's datalog session, which the orchestrator
+        # cancels a few seconds (10 s) after the trial ends. An episode's updates take longer
+        # than that on a loaded machine (driving: 10-40 s), and cancelling them mid-way left the
+        # episode unpublished and the run waiting for ever.
+        await asyncio.shield(self._detached(self._complete(record, bucket)))
+
+    async def _complete(self, record: TrialRecord, bucket: list[TrialRecord]) -> None:
         if record.mode in ("train", "offline"):  # offline: a --from-goals run's episode
             await self._finish_episode(record.episode, bucket)
         elif record.mode == "eval":
             await self._finish_evaluation(record.episode, record.agent, bucket)
             await self._send_report()
             await self._commit_ready()
+
+    def _detached(self, work: Awaitable[None]) -> asyncio.Task:
+        """``work`` as a task the core keeps (so it finishes even if its caller is cancelled);
+        an error it raises after its caller is gone fails the run instead of vanishing."""
+        task = asyncio.ensure_future(work)
+        self._background.add(task)
+
+        def done(finished: asyncio.Task) -> None:
+            self._background.discard(finished)
+            if not finished.cancelled() and finished.exception() is not None:
+                log.error("finishing an episode failed: %s", finished.exception())
+                self._spawn_failure(f"finishing an episode failed: {finished.exception()}")
+
+        task.add_done_callback(done)
+        return task
+
+    def _spawn_failure(self, reason: str) -> None:
+        failure = asyncio.ensure_future(self._fail(reason))
+        self._background.add(failure)
+        failure.add_done_callback(self._background.discard)
 
     async def lost(self, trial: LostTrial, samples: int) -> None:
         """A trial the orchestrator hard-ended (a service went away): reported, for the launcher to retry."""

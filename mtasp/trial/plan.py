@@ -7,7 +7,9 @@ a multiple of ``eval_every``, and after the last episode, as the in-process loop
 uses the same start states and goals every round, so the curve compares like with like.
 
 Seeds are pure functions of the run's seed and the trial's place in the plan, so a run
-plays the same turns whatever the number of trials in flight.
+plays the same turns whatever the number of trials in flight. Each comes from its own named
+stream of :mod:`mtasp.seeding` (``train-trials``, ``actors``, ``evaluation``): evaluation
+turns never share a start state or a goal with training turns.
 """
 
 from __future__ import annotations
@@ -18,10 +20,10 @@ import numpy as np
 
 from mtasp.config.algorithm import MTASPConfig
 from mtasp.roles import ROLES, learners
+from mtasp.seeding import derive_seed, seed_sequence
 from mtasp.tasks.base import StartState
 from mtasp.trial.turn import Mode
 
-_STREAMS = {"train": 1, "actor": 2}
 # The first entropy word of the evaluation goals' seed sequence with ``curriculum.eval_seed``
 # ("eval" in ASCII): it keeps that sequence apart from the training ones, which start with the seed.
 EVALUATION_NAMESPACE = 0x6576616C
@@ -44,36 +46,39 @@ class TrialPlan:
 
     def actor_seed(self, run_seed: int, role: str) -> int:
         """The exploration-noise seed of ``role`` in this trial."""
-        return derive_seed(run_seed, _STREAMS["actor"], self.mode == "eval", self.episode, self.index,
+        return derive_seed(run_seed, "actors", self.mode == "eval", self.episode, self.index,
                            ROLES.index(role))
 
 
-def derive_seed(*path: int) -> int:
-    """A 31-bit seed from a path of non-negative integers (numpy's SeedSequence hashing)."""
-    return int(np.random.SeedSequence([int(p) for p in path]).generate_state(1)[0] >> 1)
-
-
 def evaluation_seeds(config: MTASPConfig) -> np.ndarray:
-    """The evaluation start-state/goal seeds, the same set every round; ``run_algorithm1`` uses them too.
+    """The evaluation turns' seeds, the same set every round; ``run_algorithm1`` uses them too.
 
     With ``curriculum.eval_seed`` set, they come from a seed sequence of their own (entropy
     ``[EVALUATION_NAMESPACE, eval_seed]``; every training stream derives from the run's
     ``seed`` instead), so they are the same whatever the run's ``seed`` or config; otherwise
-    from a child stream of ``seed``.
+    from the run seed's ``evaluation`` stream (:mod:`mtasp.seeding`). Either way a longer set
+    extends a shorter one, and each seed roots its turn's s0 and, independently, its goal
+    (:class:`~mtasp.trial.turn.TurnMachine`).
     """
     c = config.curriculum
-    if c.eval_seed is not None:
-        eval_stream = np.random.SeedSequence([EVALUATION_NAMESPACE, c.eval_seed])
+    return evaluation_seed_set(config.seed, c.eval_episodes, c.eval_seed)
+
+
+def evaluation_seed_set(seed: int, count: int, eval_seed: int | None = None) -> np.ndarray:
+    """``count`` evaluation turn seeds (a prefix of any longer set) of run seed ``seed``, or of
+    the evaluation namespace's ``eval_seed`` when it is given."""
+    if eval_seed is not None:
+        stream = np.random.SeedSequence([EVALUATION_NAMESPACE, eval_seed])
     else:
-        _, eval_stream = np.random.SeedSequence(config.seed).spawn(2)
-    return np.random.default_rng(eval_stream).integers(2**31, size=c.eval_episodes)
+        stream = seed_sequence(seed, "evaluation")
+    return np.random.default_rng(stream).integers(2**31, size=count)
 
 
 def training_trials(config: MTASPConfig, run_id: str, episode: int) -> list[TrialPlan]:
     c = config.curriculum
     count = c.n_teachers * c.goals_per_teacher
     return [TrialPlan(trial_id=f"{run_id}-e{episode:05d}-{i:04d}", mode="train", episode=episode, index=i,
-                      episode_trials=count, seed=derive_seed(config.seed, _STREAMS["train"], episode, i),
+                      episode_trials=count, seed=derive_seed(config.seed, "train-trials", episode, i),
                       teacher_index=i // c.goals_per_teacher)
             for i in range(count)]
 

@@ -8,6 +8,10 @@ action at a time; tests drive it directly. A turn runs these phases on one task:
   valid, the task is restored to s0 and the student acts towards ``g`` until it succeeds or
   ``student_steps`` run out; 4. if an intern plays, the same again for the intern.
 * ``eval``: s0, then a random valid goal from ``task.sample_random_goal``; the student only.
+  The turn's ``seed`` is its start state's seed (``task.reset(seed)``); the goal comes from
+  the turn's own ``goal`` stream (:mod:`mtasp.seeding`), so it is independent of s0 (drawing
+  it from ``default_rng(seed)`` replayed the layout's own draws: on the racetrack 70% of the
+  goals fell within 1 m of the spawn point).
 * ``offline``: a given s0 and goal (an offline run's recorded goals, or the in-process
   no-curriculum baseline's random ones); no teacher; the learners (student and/or intern) play.
 
@@ -27,6 +31,7 @@ import numpy as np
 
 from mtasp.learning.rewards import RewardTable
 from mtasp.roles import LEARNERS, Role
+from mtasp.seeding import generator
 from mtasp.tasks.base import GoalTask, GoalValidity, StartState, TaskObservation, check_goal
 
 Mode = Literal["train", "eval", "offline"]
@@ -158,7 +163,7 @@ class TurnMachine:
             self._phases = ["teacher", *config.learners]
             return self._begin("teacher")
         if config.mode == "eval":
-            goal = self.task.sample_random_goal(np.random.default_rng(config.seed))
+            goal = self.task.sample_random_goal(generator(config.seed, "goal"))
         else:
             goal = config.given_inputs()[1]
         self._set_goal(check_goal(goal, self.task.spec.goal), self.task.goal_validity(goal))

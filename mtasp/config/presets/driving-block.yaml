@@ -1,13 +1,27 @@
 # The driving simulator's block task (Figure 3a): 4 teachers; the occupancy map goes through the pooled encoder.
+# Horizons come from the reachability oracle on 200 evaluation goals (benchmarks/driving_oracle.py,
+# docs/results/driving-oracle.json; docs/driving.md "Horizons"), not from a guess.
 task: driving-block
 seed: 0
+td3:
+  # The teacher's only reward comes at its last step: worth discount^(teacher_steps - 1) at its
+  # first action. 0.995^199 = 0.37 (1/e: an effective horizon of 200 steps = the teacher phase);
+  # 0.98 made it 0.018 and 0.99 (the authors') 0.14. The student's +5 at step 300 is still worth 1.1.
+  discount: 0.995
 curriculum:
   n_teachers: 4
   goals_per_teacher: 4
   episodes: 500
-  eval_every: 10
-  eval_episodes: 20
-  teacher_steps: 100
-  student_steps: 100
+  # Evaluations on 100 goals (the issue's minimum for paired comparisons), every 25 episodes: each
+  # costs up to 100 x 300 student steps, so every 10 would double a run's environment steps.
+  eval_every: 25
+  eval_episodes: 100
+  # 2/3 of the student's horizon, the authors' ratio (251 / 376). A teacher goal is reachable by
+  # construction in teacher_steps (replaying the teacher's actions from s0 is bitwise exact), and
+  # 200 steps (6.7 s, up to about 25 m) let the teacher's goals cover the 22 m arena.
+  teacher_steps: 200
+  # The oracle reaches 94.5% of 200 random goals in 300 steps (87.5% in the authors' 251) and a
+  # random policy 4.5%; 100 steps (the old value) gave the oracle 18.5%.
+  student_steps: 300
 launcher:
   trials_in_flight: 8

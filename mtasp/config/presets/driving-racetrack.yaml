@@ -1,13 +1,26 @@
 # The driving simulator's racetrack task (Figure 3b): 4 teachers, longer phases than the block task.
+# Horizons come from the reachability oracle on 200 evaluation goals (benchmarks/driving_oracle.py,
+# docs/results/driving-oracle.json; docs/driving.md "Horizons"), not from a guess.
 task: driving-racetrack
 seed: 0
+td3:
+  # The teacher's only reward comes at its last step: 0.995^265 = 0.26 at its first action
+  # (0.98 made it 0.005, the authors' 0.99 0.07). The student's +5 at step 400 is still worth 0.7.
+  discount: 0.995
 curriculum:
   n_teachers: 4
   goals_per_teacher: 4
   episodes: 500
-  eval_every: 10
-  eval_episodes: 20
-  teacher_steps: 150
-  student_steps: 150
+  # Evaluations on 100 goals (the issue's minimum for paired comparisons), every 25 episodes.
+  eval_every: 25
+  eval_episodes: 100
+  # 2/3 of the student's horizon, the authors' ratio (251 / 376). 266 steps (8.9 s) reach the far
+  # side of the 48 m track either way round; a teacher goal is reachable by construction in
+  # teacher_steps (replaying the teacher's actions from s0 is bitwise exact).
+  teacher_steps: 266
+  # The oracle reaches 87.5% of 200 random goals in 400 steps (83% in the authors' 376, 97% in 450):
+  # a car without reverse often has to go round the track. A random policy reaches 10% (from 376 on,
+  # mostly goals just ahead of the spawn); the old 150 steps gave the oracle 30%.
+  student_steps: 400
 launcher:
   trials_in_flight: 8

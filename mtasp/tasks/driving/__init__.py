@@ -9,6 +9,10 @@ Tasks (listed in the task catalog, :mod:`mtasp.tasks.catalog`):
 same options without PyBullet. Options: ``seed``, the arena's (``n_obstacles``,
 ``obstacle_size``, ``rotate_obstacles``) and :class:`DrivingConfig`'s fields
 (``control_dt``, ``substeps``, ``success_radius``...). See ``docs/driving.md``.
+
+Beside the tasks: :mod:`~mtasp.tasks.driving.oracle` (the reachability oracle, A* and pure
+pursuit, and a random driver: the ceiling and floor of every driving table) and
+:mod:`~mtasp.tasks.driving.video` (GIFs of evaluation turns).
 """
 
 from __future__ import annotations

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
+from mtasp.seeding import generator
 from mtasp.tasks.base import (
     CoverageGrid,
     GoalTask,
@@ -123,11 +124,14 @@ class DrivingTask(GoalTask):
         return pb.createMultiBody(0, shape, visual, basePosition=[cx, cy, WALL_HEIGHT / 2],
                                   baseOrientation=_quaternion(yaw), physicsClientId=self._client)
 
-    def _sample_layout(self, rng: np.random.Generator) -> Layout:
+    def _sample_layout(self, seed: int) -> Layout:
+        # Separate streams (mtasp.seeding): the obstacles never depend on how many spawn
+        # candidates a layout needed, and nothing else in a run replays either stream.
+        layout_rng, spawn_rng = generator(seed, "layout"), generator(seed, "spawn")
         for _ in range(LAYOUT_ATTEMPTS):
-            obstacles = self.arena.sample_obstacles(rng)
+            obstacles = self.arena.sample_obstacles(layout_rng)
             boxes = self.arena.obstacle_boxes(obstacles)
-            spawn = self.arena.sample_spawn(rng, boxes, self.car_params.half_extents())
+            spawn = self.arena.sample_spawn(spawn_rng, boxes, self.car_params.half_extents())
             if spawn is not None:
                 return Layout(obstacles=obstacles, car=spawn)
         raise RuntimeError(f"no collision-free spawn in {LAYOUT_ATTEMPTS} obstacle layouts: "
@@ -161,9 +165,13 @@ class DrivingTask(GoalTask):
 
     # -- GoalTask ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> StartState:
-        """Draw a new layout (from ``seed``, or from the task's own seeded generator) and start it."""
-        rng = self._rng if seed is None else np.random.default_rng(seed)
-        state = StartState(task=self.spec.name, data=self._sample_layout(rng).to_bytes())
+        """Draw a new layout (from ``seed``, or from the task's own seeded generator) and start it.
+
+        ``seed`` roots the layout's ``layout`` (obstacles) and ``spawn`` (car pose) streams.
+        """
+        if seed is None:
+            seed = int(self._rng.integers(2**31))
+        state = StartState(task=self.spec.name, data=self._sample_layout(int(seed)).to_bytes())
         self.restore(state)
         return state
 

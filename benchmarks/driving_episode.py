@@ -1,0 +1,116 @@
+"""What a driving episode of Algorithm 1 costs in process: the old preset and the validated one side by side.
+
+An episode is N * m training turns (teacher phase, then the student's attempt) followed by
+the learner's updates. For each variant this plays ``--episodes`` episodes with the in-process
+actors (``mtasp.learning.loop.collect_rollout``, the same TurnMachine as the Cogment
+environment) and reports, per episode after the first (which only fills the buffers):
+environment steps (teacher, student), updates (student, teachers), and the wall time of the
+rollouts and of the updates. Variants run interleaved, one episode each in turn, so machine
+load hits them alike.
+
+* ``before``: the presets as issue 12 found them (100 teacher and 100 student steps, discount 0.98);
+* ``validated``: the presets now (horizons chosen from the oracle, ``benchmarks/driving_oracle.py``).
+
+Usage: ``python benchmarks/driving_episode.py [--task driving-block] [--episodes 3] [--json FILE]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+from mtasp.config.run import load_run_config
+from mtasp.learning.learner import MTASPLearner, teacher_name
+from mtasp.learning.loop import collect_rollout
+from mtasp.learning.policy import Policy
+from mtasp.seeding import derive_seed, generator
+from mtasp.tasks.catalog import make_task
+
+BEFORE = ["curriculum.teacher_steps=100", "curriculum.student_steps=100", "td3.discount=0.98"]
+BEFORE_RACETRACK = ["curriculum.teacher_steps=150", "curriculum.student_steps=150", "td3.discount=0.98"]
+
+
+class Variant:
+    """One preset variant's task, learner and in-process actors."""
+
+    def __init__(self, name: str, preset: str, overrides: list[str]) -> None:
+        self.name, self.overrides = name, overrides
+        self.config = load_run_config(preset, None, overrides).algorithm()
+        self.task = make_task(self.config.task)
+        self.learner = MTASPLearner(self.task.spec, self.config, success_fn=self.task.is_success)
+        self.policies = {n: Policy(self.task.spec, a.role, self.config.network)
+                         for n, a in self.learner.agents.items()}
+        self.rng = generator(self.config.seed, "in-process-play")
+        self.rows: list[dict] = []
+
+    def episode(self, index: int) -> dict:
+        for name, policy in self.policies.items():
+            policy.load_bytes(self.learner.policy_bytes(name))
+        c, counters = self.config.curriculum, self.learner.counters
+        before = dict(counters)
+        start = time.perf_counter()
+        for i in range(c.n_teachers * c.goals_per_teacher):
+            k = i // c.goals_per_teacher
+            seed = derive_seed(self.config.seed, "train-trials", index, i)
+            sigma = self.config.td3.exploration_sigma
+            rollout = collect_rollout(self.task, self.policies[teacher_name(k)], self.policies["student"], c,
+                                      seed=seed, rng=self.rng, explore_sigma=sigma, teacher_index=k,
+                                      episode=index)
+            self.learner.observe(rollout)
+        rollouts_s = time.perf_counter() - start
+        start = time.perf_counter()
+        self.learner.update()
+        updates_s = time.perf_counter() - start
+
+        def delta(key: str) -> int:
+            return counters[key] - before.get(key, 0)
+
+        teacher_updates = sum(delta(f"{teacher_name(k)}_updates") for k in range(c.n_teachers))
+        return {"teacher_env_steps": delta("teacher_env_steps"),
+                "student_env_steps": delta("student_env_steps"),
+                "student_updates": delta("student_updates"), "teacher_updates": teacher_updates,
+                "rollouts_s": rollouts_s, "updates_s": updates_s, "episode_s": rollouts_s + updates_s}
+
+    def summary(self) -> dict:
+        c = self.config.curriculum
+        rows = self.rows[1:] or self.rows  # the first episode fills the buffers
+        median = {key: statistics.median(row[key] for row in rows) for key in rows[0]}
+        return {"overrides": self.overrides, "teacher_steps": c.teacher_steps,
+                "student_steps": c.student_steps,
+                "discount": self.config.td3.discount, "goals_per_episode": c.n_teachers * c.goals_per_teacher,
+                "episodes_measured": len(rows), "median_per_episode": median,
+                "env_steps_per_s_in_rollouts": (median["teacher_env_steps"] + median["student_env_steps"])
+                / median["rollouts_s"],
+                "hours_per_8000_episodes": median["episode_s"] * 8000 / 3600}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="driving-block", choices=["driving-block", "driving-racetrack"])
+    parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--json", help="write the results to this file")
+    args = parser.parse_args()
+    before = BEFORE if args.task == "driving-block" else BEFORE_RACETRACK
+    variants = [Variant("before", args.task, before), Variant("validated", args.task, [])]
+    for index in range(args.episodes):
+        for variant in variants:
+            variant.rows.append(variant.episode(index))
+    report = {"task": args.task, "variants": {v.name: v.summary() for v in variants}}
+    old, new = (report["variants"][n]["median_per_episode"]["episode_s"] for n in ("before", "validated"))
+    report["validated_over_before_wall"] = new / old
+    for name, summary in report["variants"].items():
+        m = summary["median_per_episode"]
+        print(f"{name:10s} env steps {m['teacher_env_steps'] + m['student_env_steps']:6.0f}  "
+              f"updates {m['student_updates'] + m['teacher_updates']:4.0f}  "
+              f"rollouts {m['rollouts_s']:6.2f} s  "
+              f"updates {m['updates_s']:6.2f} s  8k episodes {summary['hours_per_8000_episodes']:5.1f} h")
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(report, handle, indent=2)
+            handle.write("\n")
+
+
+if __name__ == "__main__":
+    main()
