@@ -15,14 +15,13 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 
-# Dependencies first, so that editing the code does not reinstall them. torch comes from the
-# PyTorch CPU index (PyPI's torch pulls the CUDA libraries, gigabytes this image has no use for);
-# its version is the one pinned in requirements.txt. Then the rest of the pins, then the Cogment
-# SDK without its stale dependency pins (as `make setup` does).
-COPY requirements.txt ./
-RUN pip install --index-url https://download.pytorch.org/whl/cpu "$(grep '^torch==' requirements.txt)" \
-    && pip install -r requirements.txt \
-    && pip install --no-deps --ignore-requires-python cogment==2.10.1
+# Dependencies first, so that editing the code does not reinstall them: the same hash-checked
+# lock files as `make setup` (docs/install.md). The lock's torch is the CPU build (torch==X+cpu),
+# which the PyTorch CPU index serves (PyPI's torch pulls the CUDA libraries, gigabytes this image
+# has no use for). Then the Cogment SDK without its stale dependency pins.
+COPY requirements.lock requirements-cogment.lock ./
+RUN pip install --require-hashes --extra-index-url https://download.pytorch.org/whl/cpu -r requirements.lock \
+    && pip install --require-hashes --no-deps --ignore-requires-python -r requirements-cogment.lock
 
 # The project, installed in place; the Cogment spec is generated at build time.
 COPY . .

@@ -4,18 +4,39 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# The locked install (docs/install.md): every package pinned with its hashes, resolved by uv
+# from pyproject.toml's dependencies and extras; `make lock` regenerates both files.
+LOCK := requirements.lock
+COGMENT_LOCK := requirements-cogment.lock
+PIP_VERSION := 26.3
+UV_VERSION := 0.13.8
+COGMENT_VERSION := 2.10.1
+# Where this machine keeps the torch CPU wheel (pip's find-links here); pip finds it through pip.conf.
+TORCH_WHEELS ?= /opt/wheels
+LOCK_FLAGS := --generate-hashes --python-version 3.11 --python-platform x86_64-manylinux_2_28 \
+	--find-links $(TORCH_WHEELS) --quiet
 
-.PHONY: setup spec check-spec lint typecheck test test-fast train clean
+.PHONY: setup spec check-spec lint typecheck test test-fast train clean lock
 
 setup: $(STAMP) spec
 
-$(STAMP): requirements.txt pyproject.toml setup.py
+# The Cogment SDK last and without its dependencies: its metadata pins Python < 3.11 and
+# grpcio < 1.49 (mtasp/sdk/requirement.py); what it imports is in requirements.lock.
+$(STAMP): $(LOCK) $(COGMENT_LOCK) pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -r requirements.txt
-	$(PY) -m pip install --quiet --no-deps --ignore-requires-python cogment==2.10.1
+	$(PY) -m pip install --quiet pip==$(PIP_VERSION)
+	$(PY) -m pip install --quiet --require-hashes -r $(LOCK)
+	$(PY) -m pip install --quiet --require-hashes --no-deps --ignore-requires-python -r $(COGMENT_LOCK)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@
+
+# Python 3.10 for cogment alone: uv will not resolve it for the 3.11 its metadata excludes.
+lock:
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet uv==$(UV_VERSION)
+	$(VENV)/bin/uv pip compile pyproject.toml --extra dev $(LOCK_FLAGS) -o $(LOCK)
+	echo "cogment==$(COGMENT_VERSION)" | $(VENV)/bin/uv pip compile - --no-deps --generate-hashes \
+		--python-version 3.10 --quiet -o $(COGMENT_LOCK)
 
 spec: $(STAMP)
 	$(PY) -m mtasp.spec.build

@@ -2,7 +2,8 @@
 
 Each subcommand lives in its own module, which exposes ``add_arguments(parser)`` and
 ``run(args) -> int``; this file only maps names to modules. User errors
-(:class:`mtasp.errors.UserError`) are printed in one line, without a traceback.
+(:class:`mtasp.errors.UserError`), and a Cogment SDK that is not installed, are printed in
+one line, without a traceback.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import importlib
 import sys
 
 from mtasp.errors import UserError
+from mtasp.sdk.requirement import INSTALL_COMMAND, is_cogment_import_error
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -22,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "local": ("mtasp.commands.local", "run Algorithm 1 (or a baseline) in one process, without Cogment"),
     "experiment": ("mtasp.commands.experiment", "run a grid of configs x seeds (resumable) and report it"),
     "intern": ("mtasp.commands.intern", "attach a live intern (a client actor) to a running training run"),
+    "config": ("mtasp.commands.config", "show the config fields of a preset, or check a config file"),
 }
 
 
@@ -55,11 +58,19 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser(argv).parse_args(argv)
+    words = sys.argv[1:] if argv is None else argv
+    command = next((word for word in words if word in COMMANDS), "")
     try:
+        args = build_parser(argv).parse_args(argv)
         return int(args._run(args) or 0)
     except UserError as error:
-        print(f"mtasp {args.command}: error: {error}", file=sys.stderr)
+        print(f"mtasp {command}: error: {error}".replace("  ", " "), file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as error:
+        if not is_cogment_import_error(error):
+            raise
+        print(f"mtasp {command}: error: the Cogment SDK is not installed; install it without its stale "
+              f"pins: {INSTALL_COMMAND}".replace("  ", " "), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

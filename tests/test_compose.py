@@ -315,20 +315,20 @@ def test_wiring_faults_are_caught(tmp_path: Path, service: str, key: str, old: s
 
 
 def test_image_installs_what_make_setup_installs() -> None:
-    """The Dockerfile's pins are those of requirements.txt and the Makefile; .dockerignore keeps the code."""
+    """The Dockerfile installs the lock files `make setup` installs; .dockerignore keeps the code."""
     dockerfile = (REPO / "Dockerfile").read_text()
     assert re.search(r"^FROM python:3\.11-slim$", dockerfile, re.M)
-    torch_from_cpu_index = ("--index-url https://download.pytorch.org/whl/cpu "
-                            "\"$(grep '^torch==' requirements.txt)\"")
-    assert torch_from_cpu_index in dockerfile
-    assert re.search(r"^torch==\S+$", (REPO / "requirements.txt").read_text(), re.M)
-    cogment_pin = re.search(r"cogment==[\d.]+", (REPO / "Makefile").read_text()).group(0)
-    assert f"--no-deps --ignore-requires-python {cogment_pin}" in dockerfile
+    assert ("pip install --require-hashes --extra-index-url https://download.pytorch.org/whl/cpu "
+            "-r requirements.lock") in dockerfile
+    assert re.search(r"^torch==\S+\+cpu \\$", (REPO / "requirements.lock").read_text(), re.M)
+    assert "--require-hashes --no-deps --ignore-requires-python -r requirements-cogment.lock" in dockerfile
+    assert "COPY requirements.lock requirements-cogment.lock ./" in dockerfile
     assert "MTASP_BIND_HOST=0.0.0.0" in dockerfile
     assert "python -m mtasp.spec.build" in dockerfile
     ignored = [line.strip() for line in (REPO / ".dockerignore").read_text().splitlines()
                if line.strip() and not line.startswith("#")]
-    needed = ["requirements.txt", "pyproject.toml", "cogment.yaml", "protos/mtasp.proto",
+    needed = ["requirements.lock", "requirements-cogment.lock", "pyproject.toml", "cogment.yaml",
+              "protos/mtasp.proto",
               "docker/prepare_run.py", "docker/healthcheck.py", "mtasp/cli.py", "environment/__main__.py",
               "actors/__main__.py", "trainer/__main__.py", "orchestrator/__main__.py"]
     for path in needed:

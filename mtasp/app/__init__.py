@@ -6,3 +6,7 @@ launches trials) install as ``mtasp.app.environment`` and so on (``package-dir``
 Run each with ``python -m mtasp.app.NAME``. The Cogment services themselves (the orchestrator
 server, the model registry) are stood in for by :mod:`mtasp.embedded`.
 """
+
+from mtasp.sdk.requirement import require_cogment
+
+require_cogment()  # every module below imports cogment: one clear line if it is missing

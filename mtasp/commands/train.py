@@ -20,7 +20,7 @@ from pathlib import Path
 import yaml
 
 from mtasp.atomic import atomic_write
-from mtasp.commands.common import add_config_arguments, config_from_args
+from mtasp.commands.common import add_config_arguments, config_from_args, config_overrides
 from mtasp.config.base import from_dict, read_file, to_dict
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
@@ -34,8 +34,8 @@ ENDPOINT_FLAGS = ("orchestrator", "model_registry", "environment", "actors", "da
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
-    parser.add_argument("--run-dir", type=Path, help="the run folder to write (required, except with "
-                        "--from-goals: default FROM-offline)")
+    parser.add_argument("--run-dir", type=Path, help="the run folder to write (default: "
+                        "runs/PRESET-sSEED-TIME; with --from-goals: FROM-offline)")
     parser.add_argument("--from-goals", type=Path, metavar="RUN_DIR",
                         help="train a fresh student, with no teachers, on the goal dataset of that earlier "
                              "run (docs/interns.md); its config is the default")
@@ -59,13 +59,12 @@ def run(args: argparse.Namespace) -> int:
     if args.from_goals is not None:
         from mtasp.intern.offline import default_run_dir, offline_run_config
 
-        overrides = [*args.overrides, *endpoint_sets]
+        overrides = config_overrides(args, endpoint_sets)
         config = offline_run_config(args.from_goals, args.preset, args.config, overrides)
         args.run_dir = args.run_dir or default_run_dir(args.from_goals)
     else:
         config = config_from_args(args, endpoint_sets)
-    if args.run_dir is None:
-        raise UserError("--run-dir is required (the run folder to write)")
+    args.run_dir = args.run_dir or default_run_dir_for(args, config)
     if config.curriculum.mode != "teachers" and not config.offline.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
                         "no-curriculum baseline in process (mtasp local --baseline no_curriculum)")
@@ -96,9 +95,9 @@ def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
     """The killed run's folder, config and id, checked against its checkpoint (nothing changed on error)."""
     flags = [("--preset", args.preset), ("--config", args.config), ("--set", args.overrides),
              ("--run-dir", args.run_dir), ("--run-id", args.run_id), ("--from-goals", args.from_goals),
-             ("--overwrite", args.overwrite)]
+             ("--overwrite", args.overwrite), ("--seed", args.seed)]
     flags += [(f"--{name.replace('_', '-')}", getattr(args, name)) for name in ENDPOINT_FLAGS]
-    given = [flag for flag, value in flags if value]
+    given = [flag for flag, value in flags if value not in (None, False, [], "")]
     if given:
         raise UserError(f"--resume continues a run with its own config.yaml and services; "
                         f"drop {', '.join(given)}")
@@ -124,6 +123,12 @@ def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
     print(f"mtasp train: resuming {run_dir} after episode {point.episode} of {episodes} "
           f"({len(point.goals)} goals kept)", file=sys.stderr)
     return run_dir, config, run_id
+
+
+def default_run_dir_for(args: argparse.Namespace, config: RunConfig) -> Path:
+    """``runs/<preset>-s<seed>-<time>`` (the config file's name stands in for a preset; else ``default``)."""
+    name = args.preset or (Path(args.config).stem if args.config else "default")
+    return Path("runs") / f"{name}-s{config.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def new_run_id() -> str:

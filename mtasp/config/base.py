@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import difflib
 import inspect
 import itertools
 import json
@@ -77,13 +78,22 @@ def from_dict(cls: type[C], data: Mapping[str, Any] | None, path: str = "") -> C
         renamed = getattr(cls, "RENAMED_KEYS", {}).get(unknown[0])
         if renamed is not None:
             raise ConfigError(f"{where}: this key was renamed {_join(path, renamed)}; use that name")
-        raise ConfigError(f"{where}: unknown key; known keys: {', '.join(fields)}")
+        raise ConfigError(unknown_key_message(where, list(fields)))
     hints = typing.get_type_hints(cls)
     values = {name: _convert(hints[name], data[name], _join(path, name)) for name in data}
     try:
         return cls(**values)
     except ConfigError as error:
         raise ConfigError(f"{_join(path, str(error))}") from None
+
+
+def unknown_key_message(where: str, known: list[str]) -> str:
+    """``where: unknown key``, then the closest known key (difflib) if one is close, else them all."""
+    name = where.rsplit(".", 1)[-1]
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+    if close:
+        return f"{where}: unknown key; did you mean '{where[:-len(name)]}{close[0]}'?"
+    return f"{where}: unknown key; known keys: {', '.join(known)} (see `mtasp config show`)"
 
 
 def _join(path: str, name: str) -> str:

@@ -4,3 +4,7 @@
 against the ``cogment`` SDK cannot tell them from the official ones
 (see ``docs/cogment-protocol-notes.md``).
 """
+
+from mtasp.sdk.requirement import require_cogment
+
+require_cogment()  # every module below imports cogment: one clear line if it is missing

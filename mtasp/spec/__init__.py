@@ -2,8 +2,9 @@
 
 ``from mtasp.spec import cog_settings, pb`` gives the ``cog_settings`` module the
 Cogment SDK needs and the protobuf messages of ``protos/mtasp.proto``. They load on first
-use, after a staleness check, so that the generator itself (``python -m mtasp.spec.build``)
-imports even when the generated files are missing or stale.
+use, after a staleness check (in a development checkout only: an installed wheel ships the
+generated files without their sources), so that the generator itself
+(``python -m mtasp.spec.build``) imports even when the generated files are missing or stale.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ def __getattr__(name: str) -> ModuleType:
             "The generated Cogment spec in mtasp/spec/generated/ is missing or stale: "
             "run `make spec` (python -m mtasp.spec.build)."
         )
+    from mtasp.sdk.requirement import require_cogment
+
+    require_cogment()  # cog_settings imports cogment: name the install command if it is missing
     module = importlib.import_module(_GENERATED[name])
     globals()[name] = module
     return module

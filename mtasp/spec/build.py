@@ -7,6 +7,10 @@ stubs beside each ``_pb2`` module so that mypy knows the messages. ``cog_setting
 written last and records the SHA-256 of the sources, which is how ``--check`` (and
 ``mtasp.spec`` at import) tell a stale or incomplete spec from a fresh one.
 
+The sources exist in a development checkout only: an installed wheel carries the generated
+files (built into it by ``setup.py``) and neither ``cogment.yaml`` nor ``protos/``, so there
+:func:`in_checkout` is false and nothing is regenerated or hash-checked.
+
 Usage: ``python -m mtasp.spec.build [--check]``
 """
 
@@ -61,8 +65,15 @@ def generated_files() -> list[Path]:
     return files
 
 
+def in_checkout() -> bool:
+    """Whether the spec's sources sit beside this package (a development checkout, not a wheel)."""
+    return SPEC_FILE.is_file() and PROTO_DIR.is_dir()
+
+
 def is_stale() -> bool:
-    """Whether the generated spec is missing a file or was made from other sources."""
+    """Whether the generated spec is missing a file or (in a checkout) was made from other sources."""
+    if not in_checkout():
+        return recorded_hash() is None
     return recorded_hash() != source_hash() or not all(path.exists() for path in generated_files())
 
 
@@ -136,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="fail if the generated spec is stale")
     args = parser.parse_args(argv)
+    if not in_checkout():
+        print(f"No spec sources ({SPEC_FILE.name}, {PROTO_DIR.name}/) beside {OUTPUT_DIR.parent.parent}: "
+              "an installed package ships its generated spec; run this in a checkout.", file=sys.stderr)
+        return 1
     if args.check:
         if is_stale():
             print("The generated Cogment spec is stale: run `make spec` "
