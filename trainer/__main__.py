@@ -70,7 +70,7 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
     async def report(trial_report: TrialReport) -> None:
         await publish_report(registry, args.run_id, trial_report)
 
-    core = TrainerCore(config, args.run_dir, publish, report=report, resume=args.resume)
+    core = TrainerCore(config, args.run_dir, publish, report=report, resume=args.resume, run_id=args.run_id)
     service = TrainerService(core)
     service.register(context)
 

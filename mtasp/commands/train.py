@@ -26,6 +26,7 @@ from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.run.metrics import read_table
 from mtasp.run.resume import plan_resume
+from mtasp.run.tracking import check_tracker
 from mtasp.stack.processes import Stack, die_with_parent
 from mtasp.stack.supervisor import SERVICE_LOST, stop_launcher, supervise
 
@@ -44,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(docs/crash-safety.md)")
     parser.add_argument("--run-id", help="the run's id (default: a new one); must match a remote trainer's")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    parser.add_argument("--track", metavar="TRACKER", help="also send metrics, config and plots to an "
+                        "experiment tracker: wandb or mlflow (sets tracking.backend; docs/tracking.md)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     group = parser.add_argument_group("services running elsewhere (default: start them here)")
     for name in ENDPOINT_FLAGS:
@@ -56,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         run_dir, config, run_id = prepare_resume(args)
         return execute(run_dir, config, run_id, progress=not args.no_progress, resume=True)
     endpoint_sets = [f"services.{name}={url}" for name in ENDPOINT_FLAGS if (url := getattr(args, name))]
+    if args.track is not None:
+        endpoint_sets.append(f"tracking.backend={check_tracker(args.track)}")
     if args.from_goals is not None:
         from mtasp.intern.offline import default_run_dir, offline_run_config
 
@@ -65,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         config = config_from_args(args, endpoint_sets)
     args.run_dir = args.run_dir or default_run_dir_for(args, config)
+    if config.tracking.backend != "none":
+        check_tracker(config.tracking.backend)  # set in a file or by --set: the extra is checked here too
     if config.curriculum.mode != "teachers" and not config.offline.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
                         "no-curriculum baseline in process (mtasp local --baseline no_curriculum)")
@@ -95,7 +102,7 @@ def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
     """The killed run's folder, config and id, checked against its checkpoint (nothing changed on error)."""
     flags = [("--preset", args.preset), ("--config", args.config), ("--set", args.overrides),
              ("--run-dir", args.run_dir), ("--run-id", args.run_id), ("--from-goals", args.from_goals),
-             ("--overwrite", args.overwrite), ("--seed", args.seed)]
+             ("--overwrite", args.overwrite), ("--seed", args.seed), ("--track", args.track)]
     flags += [(f"--{name.replace('_', '-')}", getattr(args, name)) for name in ENDPOINT_FLAGS]
     given = [flag for flag, value in flags if value not in (None, False, [], "")]
     if given:

@@ -17,7 +17,7 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 from mtasp.config.algorithm import MTASPConfig
 from mtasp.config.base import ConfigBase, ConfigError, apply_overrides, from_dict, read_file
@@ -138,6 +138,43 @@ class CheckpointConfig(ConfigBase):
 
 
 @dataclass(frozen=True)
+class FiguresConfig(ConfigBase):
+    """The goal pictures: TensorBoard images (``figures/*``) and PNG files in ``RUN_DIR/figures/``."""
+
+    every: int = 1
+    """Draw them after every this many evaluation rounds (and at the end); 0: never."""
+    recent_goals: int = 200
+    """How many of each teacher's newest valid goals the "teacher goals" picture shows."""
+
+    def validate(self) -> None:
+        if self.every < 0:
+            self.fail("every", f"must be >= 0, got {self.every}")
+        if self.recent_goals < 1:
+            self.fail("recent_goals", f"must be >= 1, got {self.recent_goals}")
+
+
+@dataclass(frozen=True)
+class TrackingConfig(ConfigBase):
+    """An experiment tracker the trainer also sends the run to (``mtasp train --track``; docs/tracking.md)."""
+
+    backend: Literal["none", "wandb", "mlflow"] = "none"
+    """"wandb" (Weights & Biases; the ``wandb`` extra) or "mlflow" (the ``mlflow`` extra): metrics as
+    they come, the config at the start, the plots and figures at the end; "none": the run folder only."""
+    project: str = "mtasp"
+    """The W&B project, or the MLflow experiment, the run is filed under."""
+    wandb_mode: Literal["auto", "online", "offline"] = "auto"
+    """"auto": online if this machine is logged in to W&B (``wandb login`` or ``WANDB_API_KEY``),
+    otherwise offline (a local run folder under ``RUN_DIR/wandb/``; ``wandb sync`` uploads it later)."""
+    mlflow_uri: str = ""
+    """MLflow tracking URI; empty: a local SQLite store, ``mlflow.db`` beside the run folder (so runs
+    sharing a parent folder share one store), its artifacts in ``mlartifacts/`` beside it."""
+
+    def validate(self) -> None:
+        if not self.project.strip():
+            self.fail("project", "must not be empty")
+
+
+@dataclass(frozen=True)
 class RunConfig(MTASPConfig):
     """One distributed MT-ASP run: the algorithm (see MTASPConfig), the launcher and the services."""
 
@@ -151,6 +188,10 @@ class RunConfig(MTASPConfig):
     """What the trainer saves to resume a killed run, and how often."""
     offline: OfflineConfig = field(default_factory=OfflineConfig)
     """Offline runs: the recorded goals to train on (docs/interns.md)."""
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    """An experiment tracker (W&B, MLflow) the run also goes to."""
+    figures: FiguresConfig = field(default_factory=FiguresConfig)
+    """The goal pictures in TensorBoard and ``RUN_DIR/figures/``."""
 
     def algorithm(self) -> MTASPConfig:
         """The algorithm part alone (what the learner and the in-process loop take)."""

@@ -41,16 +41,19 @@ from pathlib import Path
 import numpy as np
 
 from mtasp.atomic import atomic_write
+from mtasp.config.base import to_dict
 from mtasp.config.run import RunConfig
 from mtasp.learning.learner import MTASPLearner, teacher_name
 from mtasp.roles import Role, learners
 from mtasp.run.checkpoint import DIR_NAME, TrainerState, load_checkpoint, save_checkpoint
+from mtasp.run.figures import GoalFigures
 from mtasp.run.gating import EpisodeGate, TrainedEpisode
 from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
 from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
 from mtasp.run.metrics import MetricsLog, budget_axes
-from mtasp.run.plots import plot_run
+from mtasp.run.plots import PLOT_FILE, plot_run
 from mtasp.run.resume import cut_goal_dataset, plan_resume
+from mtasp.run.tracking import open_tracker
 from mtasp.sdk.context import Offload
 from mtasp.sdk.model_sync import Announcement
 from mtasp.tasks.base import GoalTask
@@ -72,7 +75,7 @@ class TrainerCore:
 
     def __init__(self, config: RunConfig, run_dir: str | Path, publish: Publish,
                  task: GoalTask | None = None, tensorboard: bool = True, report: Report | None = None,
-                 resume: bool = False) -> None:
+                 resume: bool = False, run_id: str = "") -> None:
         self.config = config
         self.run_dir = Path(run_dir)
         self.publish = publish
@@ -88,8 +91,14 @@ class TrainerCore:
         if point is not None:
             cut_goal_dataset(self.run_dir / GOALS_FILE, state)
         self.goals = GoalDatasetWriter(self.run_dir / GOALS_FILE)
-        self.metrics = MetricsLog(self.run_dir, tensorboard=tensorboard,
+        self.tracker = open_tracker(config.tracking, self.run_dir, run_id or self.run_dir.name,
+                                    to_dict(config))
+        self.metrics = MetricsLog(self.run_dir, tensorboard=tensorboard, tracker=self.tracker,
                                   purge_step=state.episode + 1 if point is not None else None)
+        self.figures = (GoalFigures(self.task, self.run_dir, self.metrics.writer, config.figures.recent_goals)
+                        if config.figures.every else None)
+        self._eval_rounds, self._drawn_episode = 0, -1
+        self._eval_goals: tuple[np.ndarray, np.ndarray] | None = None  # the last round's goals, outcomes
         self.stats: Counter[str] = Counter()
         self.errors: list[str] = []
         self.last_eval: dict[str, float] = {}
@@ -149,9 +158,16 @@ class TrainerCore:
             await self._io(self._write_stats)
             if self.metrics.rows["metrics"] or self.metrics.rows["eval"]:
                 await self._io(plot_run, self.run_dir)
+                await self._draw_figures(self.episode, final=True)
+            if self.tracker is not None:
+                plot = self.run_dir / PLOT_FILE
+                files = [*([plot] if plot.exists() else []), *(self.figures.latest if self.figures else [])]
+                await self._io(self.tracker.log_files, files)
         finally:
             self.goals.close()
             self.metrics.close()
+            if self.tracker is not None:
+                self.tracker.close()
             self._learner_thread.close()
             self._io.close()
 
@@ -186,6 +202,8 @@ class TrainerCore:
             await self._finish_episode(record.episode, bucket)
         elif record.mode == "eval":
             await self._finish_evaluation(record.episode, record.agent, bucket)
+            if record.agent == "student":
+                await self._draw_figures(record.episode, final=False)
             await self._send_report()
             await self._commit_ready()
 
@@ -336,8 +354,36 @@ class TrainerCore:
         row.update({f"loss/{key}": value for key, value in sorted(losses.items())})
         return row
 
+    async def _draw_figures(self, episode: int, final: bool) -> None:
+        """The goal pictures, every ``figures.every`` student evaluation rounds and at the end (on the
+        I/O thread, so the trials' samples keep flowing)."""
+        if self.figures is None or self._eval_goals is None or episode == self._drawn_episode:
+            return
+        if not final and self._eval_rounds % self.config.figures.every:
+            return
+        self._drawn_episode = episode
+        teacher_goals = {k: list(goals[-self.config.figures.recent_goals:])
+                         for k, goals in sorted(self._teacher_goals.items())}
+        for k in range(self.config.curriculum.n_teachers):
+            teacher_goals.setdefault(k, [])
+        # coverage needs every goal of a teacher, not only its recent ones
+        coverage_goals = {k: list(goals) for k, goals in self._teacher_goals.items()}
+        goals, success = self._eval_goals
+        draw = self.figures.draw
+        try:
+            await self._io(draw, episode, teacher_goals, goals, success, coverage_goals)
+        except Exception:  # pictures are a view of the run (logged with its traceback): training goes on
+            log.exception("the goal figures of episode %d failed; no more are drawn", episode)
+            self.figures = None
+
     async def _finish_evaluation(self, episodes_trained: int, agent: str, records: list[TrialRecord]) -> None:
-        successes = [r.require_outcome().success.get("student", False) for r in records]
+        outcomes = [r.require_outcome() for r in records]
+        successes = [outcome.success.get("student", False) for outcome in outcomes]
+        if agent == "student":
+            self._eval_rounds += 1
+            attempted = [(o.goal, s) for o, s in zip(outcomes, successes, strict=True) if o.goal is not None]
+            self._eval_goals = (np.asarray([goal for goal, _ in attempted]),
+                                np.asarray([s for _, s in attempted], dtype=bool))
         key = "success_rate" if agent == "student" else f"{agent}_success_rate"
         rate = float(np.mean(successes))
         self.last_eval[key] = rate

@@ -11,7 +11,8 @@ Two tables, both indexed by ``episode`` = the number of episodes trained so far:
 
 Each table is rewritten atomically after every row (a reader never sees half a file; the
 header is the union of every row's keys, so a loss that first appears late still gets a
-column). TensorBoard gets ``TABLE/KEY`` scalars under ``tensorboard/``.
+column). TensorBoard gets ``TABLE/KEY`` scalars under ``tensorboard/``, and an experiment
+tracker (:mod:`mtasp.run.tracking`), if the run has one, every new row.
 
 Every evaluation row carries the run's budget so far on every axis (:func:`budget_axes`):
 curves of different configs compare at equal episodes, goals, environment steps, updates
@@ -25,8 +26,14 @@ import io
 import math
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mtasp.atomic import atomic_write
+
+if TYPE_CHECKING:
+    from torch.utils.tensorboard import SummaryWriter
+
+    from mtasp.run.tracking import Tracker
 
 TABLES = ("metrics", "eval")
 # The budget axes of an evaluation row; ``env_steps`` is teacher plus student steps (what a
@@ -54,11 +61,13 @@ def budget_axes(counters: Mapping[str, int]) -> dict[str, int]:
 class MetricsLog:
     """Collects rows per table and mirrors them to CSV files and TensorBoard."""
 
-    def __init__(self, run_dir: str | Path, tensorboard: bool = True, purge_step: int | None = None) -> None:
+    def __init__(self, run_dir: str | Path, tensorboard: bool = True, purge_step: int | None = None,
+                 tracker: Tracker | None = None) -> None:
         """``purge_step``: a resumed run's first new step (TensorBoard drops older events from it on)."""
         self.run_dir = Path(run_dir)
+        self.tracker = tracker
         self.rows: dict[str, list[dict[str, float | int | str]]] = {table: [] for table in TABLES}
-        self._writer = None
+        self._writer: SummaryWriter | None = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -84,6 +93,13 @@ class MetricsLog:
                 if key != "episode" and isinstance(value, int | float) and math.isfinite(value):
                     self._writer.add_scalar(f"{table}/{key}", value, step)
             self._writer.flush()
+        if self.tracker is not None:
+            self.tracker.log_metrics(table, row)
+
+    @property
+    def writer(self) -> SummaryWriter | None:
+        """The TensorBoard writer (None without TensorBoard): the goal figures go there too."""
+        return self._writer
 
     def _write_csv(self, table: str) -> None:
         rows = self.rows[table]
