@@ -11,6 +11,7 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
+from mtasp.errors import UserError
 from mtasp.tasks.base import GoalTask, TaskSpec
 
 # name -> (module, factory attribute, spec attribute); filled in by the task modules' authors.
@@ -23,12 +24,22 @@ _TASKS: dict[str, tuple[str, str, str]] = {
 
 TASK_NAMES: tuple[str, ...] = tuple(_TASKS)
 
+# simulator module -> the extra of the package that installs it
+_EXTRAS = {"pybullet": "driving", "gymnasium_robotics": "robotics", "mujoco": "robotics"}
+
 
 def _lookup(name: str, which: int) -> Callable[..., Any]:
     if name not in _TASKS:
         known = ", ".join(sorted(_TASKS)) or "(none)"
         raise ValueError(f"unknown task '{name}'; known tasks: {known}")
-    module = importlib.import_module(_TASKS[name][0])
+    try:
+        module = importlib.import_module(_TASKS[name][0])
+    except ModuleNotFoundError as error:
+        missing = (error.name or "").split(".")[0]
+        if missing not in _EXTRAS:
+            raise
+        raise UserError(f"task '{name}' needs {missing}, which is not installed: "
+                        f"pip install 'mtasp[{_EXTRAS[missing]}]'") from None
     return getattr(module, _TASKS[name][which])
 
 
