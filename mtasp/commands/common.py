@@ -30,7 +30,7 @@ def preset_help() -> str:
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     """``--preset``, ``--config``, ``--set`` and ``--seed`` (the parser's epilog lists the presets)."""
-    parser.add_argument("--preset", choices=preset_names(), metavar="NAME",
+    parser.add_argument("--preset", metavar="NAME",
                         help=f"a named config: {', '.join(preset_names())} (default: the built-in defaults)")
     parser.add_argument("--config", metavar="FILE", help="a YAML config file (applied after the preset)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",

@@ -27,6 +27,7 @@ from mtasp.errors import UserError
 from mtasp.run.metrics import read_table
 from mtasp.run.resume import plan_resume
 from mtasp.run.tracking import check_tracker
+from mtasp.sdk.requirement import require_cogment
 from mtasp.stack.processes import Stack, die_with_parent
 from mtasp.stack.supervisor import SERVICE_LOST, stop_launcher, supervise
 
@@ -55,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require_cogment()  # every service needs it: say so here, not in five service logs
     if args.resume is not None:
         run_dir, config, run_id = prepare_resume(args)
         return execute(run_dir, config, run_id, progress=not args.no_progress, resume=True)

@@ -14,6 +14,7 @@ preset, then a YAML file, then ``--set a.b=c`` overrides, and validates the resu
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -219,7 +220,9 @@ def preset_data(name: str) -> dict:
     """The plain data of preset ``name``; :class:`ConfigError` listing the presets if unknown."""
     path = PRESET_DIR / f"{name}.yaml"
     if not path.is_file():
-        raise ConfigError(f"unknown preset '{name}'; known presets: {', '.join(preset_names())}")
+        close = difflib.get_close_matches(name, preset_names(), n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        raise ConfigError(f"unknown preset '{name}'; {hint}known presets: {', '.join(preset_names())}")
     return read_file(path)
 
 
