@@ -59,18 +59,18 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
-    command = next((word for word in words if word in COMMANDS), "")
+    prog = " ".join(["mtasp", *[word for word in words if word in COMMANDS][:1]])
     try:
         args = build_parser(argv).parse_args(argv)
         return int(args._run(args) or 0)
     except UserError as error:
-        print(f"mtasp {command}: error: {error}".replace("  ", " "), file=sys.stderr)
+        print(f"{prog}: error: {error}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as error:
         if not is_cogment_import_error(error):
             raise
-        print(f"mtasp {command}: error: the Cogment SDK is not installed; install it without its stale "
-              f"pins: {INSTALL_COMMAND}".replace("  ", " "), file=sys.stderr)
+        print(f"{prog}: error: the Cogment SDK is not installed; install it without its stale pins: "
+              f"{INSTALL_COMMAND}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

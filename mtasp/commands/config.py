@@ -13,7 +13,7 @@ import sys
 
 from mtasp.commands.common import add_config_arguments, config_from_args, preset_help
 from mtasp.config.describe import render_yaml
-from mtasp.config.run import load_run_config, preset_names
+from mtasp.config.run import load_run_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,5 +59,3 @@ def run(args: argparse.Namespace) -> int:
     sys.stdout.write(render_yaml(config, f"mtasp run config: {source}"))
     return 0
 
-
-__all__ = ["add_arguments", "run", "preset_names"]

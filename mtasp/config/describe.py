@@ -62,6 +62,7 @@ def describe(config: Any, prefix: str = "") -> list[FieldInfo]:
     config = unwrap(config)
     cls = type(config)
     hints, docs = typing.get_type_hints(cls), all_field_docs(cls)
+    plain = to_dict(config)
     infos: list[FieldInfo] = []
     for f in dataclasses.fields(config):
         path = f"{prefix}.{f.name}" if prefix else f.name
@@ -70,8 +71,7 @@ def describe(config: Any, prefix: str = "") -> list[FieldInfo]:
             infos.append(FieldInfo(path, _type_name(type(value)), docs.get(f.name, ""), None, section=True))
             infos += describe(value, path)
         else:
-            plain = to_dict(config)[f.name]
-            infos.append(FieldInfo(path, type_label(hints[f.name]), docs.get(f.name, ""), plain))
+            infos.append(FieldInfo(path, type_label(hints[f.name]), docs.get(f.name, ""), plain[f.name]))
     return infos
 
 
