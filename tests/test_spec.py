@@ -54,3 +54,15 @@ def test_the_stub_declares_every_message():
 def test_unknown_spec_types_are_named(token):
     with pytest.raises(SystemExit, match=token):
         build_spec._proto_token(token, ["mtasp.proto"])
+
+
+def test_without_its_sources_the_spec_is_only_checked_for_presence(tmp_path, monkeypatch, capsys):
+    """An installed wheel has the generated files and neither cogment.yaml nor protos/."""
+    monkeypatch.setattr(build_spec, "SPEC_FILE", tmp_path / "cogment.yaml")
+    monkeypatch.setattr(build_spec, "PROTO_DIR", tmp_path / "protos")
+    assert not build_spec.in_checkout()
+    assert not build_spec.is_stale()  # the generated files are there; nothing to hash them against
+    monkeypatch.setattr(build_spec, "OUTPUT_DIR", tmp_path / "generated")
+    assert build_spec.is_stale()  # missing
+    assert build_spec.main(["--check"]) == 1
+    assert "an installed package ships its generated spec" in capsys.readouterr().err
