@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 
 from mtasp.atomic import atomic_write
@@ -32,6 +33,7 @@ from mtasp.tasks.base import GoalTask
 FIGURES_DIR = "figures"
 FIGURE_NAMES = ("teacher_goals", "evaluation", "coverage")
 PANEL_INCHES = 4.0
+MAX_PANELS_PER_ROW = 4  # the coverage figure wraps its teachers into rows of at most this many panels
 
 
 @dataclass(frozen=True)
@@ -70,11 +72,14 @@ def _arena_map(task: GoalTask) -> np.ndarray | None:
     return rasterize_boxes(grid, np.asarray(arena.static_boxes))
 
 
-def _panel_axes(figure: Figure, space: GoalSpace, rows: int, row: int) -> list[Axes]:
-    """The axes of one row of panels, bounded to the goal space, the arena map behind the first."""
+def _panel_axes(figure: Figure, space: GoalSpace, rows: int, block: int,
+                blocks_per_row: int = 1) -> list[Axes]:
+    """The axes of block ``block`` (one set of panels) in a grid of ``rows`` x ``blocks_per_row`` blocks,
+    bounded to the goal space, the arena map behind the (x, y) panel."""
     axes = []
-    for column, (i, j) in enumerate(space.panels):
-        ax = figure.add_subplot(rows, len(space.panels), row * len(space.panels) + column + 1)
+    columns = blocks_per_row * len(space.panels)
+    for offset, (i, j) in enumerate(space.panels):
+        ax = figure.add_subplot(rows, columns, block * len(space.panels) + offset + 1)
         if space.background is not None and (i, j) == (0, 1):
             ax.imshow(
                 space.background,
@@ -99,8 +104,9 @@ def _scatter(axes: list[Axes], space: GoalSpace, goals: np.ndarray, **style: Any
         ax.scatter(goals[:, i], goals[:, j], **style)
 
 
-def _new_figure(space: GoalSpace, rows: int = 1) -> Figure:
-    return Figure(figsize=(PANEL_INCHES * len(space.panels) + 1.0, PANEL_INCHES * rows), dpi=80)
+def _new_figure(space: GoalSpace, rows: int = 1, blocks_per_row: int = 1) -> Figure:
+    width = PANEL_INCHES * len(space.panels) * blocks_per_row + 1.0
+    return Figure(figsize=(width, PANEL_INCHES * rows), dpi=80)
 
 
 def teacher_goals_figure(
@@ -117,7 +123,7 @@ def teacher_goals_figure(
             )
     if any(teacher_goals.values()):
         axes[-1].legend(loc="upper right", fontsize=7, markerscale=1.5)
-    figure.suptitle(f"{title}\neach teacher's last {recent} valid goals", fontsize=9)
+    figure.suptitle(f"{title}\neach teacher's newest valid goals (up to {recent})", fontsize=9)
     figure.tight_layout()
     return figure
 
@@ -158,18 +164,20 @@ def coverage_figure(
     coverage: Mapping[int, float],
     title: str,
 ) -> Figure:
-    """One row per teacher: the coverage-grid cells its goals reached (projected for 3-D goals)."""
+    """Per teacher, the coverage-grid cells its goals reached (projected for 3-D goals), in rows of blocks."""
     teachers = sorted(teacher_goals) or [0]
-    figure = _new_figure(space, rows=len(teachers))
-    for row, k in enumerate(teachers):
-        axes = _panel_axes(figure, space, len(teachers), row)
+    per_row = min(len(teachers), max(1, MAX_PANELS_PER_ROW // len(space.panels)))
+    rows = -(-len(teachers) // per_row)
+    figure = _new_figure(space, rows, per_row)
+    for block, k in enumerate(teachers):
+        axes = _panel_axes(figure, space, rows, block, per_row)
         goals = np.asarray(list(teacher_goals.get(k, [])), float)
         for ax, panel in zip(axes, space.panels, strict=True):
             i, j = panel
             cells = coverage_cells(space, goals, panel)
             ax.imshow(
                 np.where(cells, 1.0, np.nan)[::-1],
-                cmap="autumn",
+                cmap=ListedColormap([f"C{k % 10}"]),  # the teacher's colour, as in teacher_goals
                 vmin=0,
                 vmax=1,
                 alpha=0.7,
