@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     require_cogment()  # every service needs it: say so here, not in five service logs
     if args.resume is not None:
         run_dir, config, run_id = prepare_resume(args)
+        check_tracker_installed(config)
         return execute(run_dir, config, run_id, progress=not args.no_progress, resume=True)
     endpoint_sets = [f"services.{name}={url}" for name in ENDPOINT_FLAGS if (url := getattr(args, name))]
     if args.track is not None:
@@ -72,8 +73,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         config = config_from_args(args, endpoint_sets)
     args.run_dir = args.run_dir or default_run_dir_for(args, config)
-    if config.tracking.backend != "none":
-        check_tracker(config.tracking.backend)  # set in a file or by --set: the extra is checked here too
+    check_tracker_installed(config)
     if config.curriculum.mode != "teachers" and not config.offline.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
                         "no-curriculum baseline in process (mtasp local --baseline no_curriculum)")
@@ -132,6 +132,12 @@ def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
     print(f"mtasp train: resuming {run_dir} after episode {point.episode} of {episodes} "
           f"({len(point.goals)} goals kept)", file=sys.stderr)
     return run_dir, config, run_id
+
+
+def check_tracker_installed(config: RunConfig) -> None:
+    """A config's tracker (file, `--set` or resumed run): its extra is checked before anything starts."""
+    if config.tracking.backend != "none":
+        check_tracker(config.tracking.backend)
 
 
 def default_run_dir_for(args: argparse.Namespace, config: RunConfig) -> Path:
