@@ -140,6 +140,9 @@ class WandbTracker:
 
     def close(self) -> None:
         self.run.finish()
+        # finish() can return before W&B's service has written the run file; its teardown waits
+        # for that, so the run is on disk when close() returns (as at interpreter exit).
+        self._wandb.teardown()
 
 
 # --------------------------------------------------------------------------- MLflow
