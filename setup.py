@@ -17,7 +17,7 @@ from pathlib import Path
 from setuptools import find_packages, setup
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # this checkout's mtasp.spec.build
-from mtasp.spec import build as spec_build  # noqa: E402
+from mtasp.spec import build as spec_build
 
 APP_FOLDERS = ("environment", "actors", "trainer", "orchestrator")
 

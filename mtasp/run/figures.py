@@ -56,10 +56,11 @@ def goal_space(task: GoalTask) -> GoalSpace:
     dims = len(grid.bins)
     panels = ((0, 1),) if dims == 2 else ((0, 1), (0, 2)) if dims >= 3 else ((0, 0),)
     background, grid_map = _arena_map(task), task.spec.map_grid
-    extent = (
-        (grid_map.low[0], grid_map.high[0], grid_map.low[1], grid_map.high[1]) if grid_map else (0, 1, 0, 1)
-    )
-    return GoalSpace(panels, low, high, tuple(grid.bins), background, tuple(map(float, extent)))
+    extent = (0.0, 1.0, 0.0, 1.0)
+    if grid_map is not None:
+        (x0, y0), (x1, y1) = grid_map.low, grid_map.high
+        extent = (float(x0), float(x1), float(y0), float(y1))
+    return GoalSpace(panels, low, high, tuple(grid.bins), background, extent)
 
 
 def _arena_map(task: GoalTask) -> np.ndarray | None:

@@ -27,7 +27,7 @@ import os
 import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 from mtasp.config.run import TrackingConfig
 from mtasp.errors import UserError
@@ -101,10 +101,10 @@ def logged_in_to_wandb() -> bool:
         return False
 
 
-def wandb_mode(setting: str) -> str:
+def wandb_mode(setting: str) -> Literal["online", "offline"]:
     """The mode to run W&B in: the setting, or for "auto" online only when logged in."""
-    if setting != "auto":
-        return setting
+    if setting in ("online", "offline"):
+        return "online" if setting == "online" else "offline"
     return "online" if logged_in_to_wandb() else "offline"
 
 
@@ -211,7 +211,7 @@ class GuardedTracker:
             return
         try:
             getattr(self.tracker, method)(*args)
-        except Exception as error:  # a tracker is optional: never let it stop training
+        except Exception as error:  # noqa: BLE001 - a tracker is optional: whatever it raises, training goes on
             log.error(
                 "the %s tracker failed (%s: %s); the run goes on without it",
                 self.name,

@@ -25,7 +25,7 @@ COGMENT_VERSION = "2.10.1"
 INSTALL_COMMAND = f"pip install --no-deps --ignore-requires-python cogment=={COGMENT_VERSION}"
 
 
-class CogmentMissing(UserError, ImportError):
+class CogmentMissingError(UserError, ImportError):
     """The Cogment SDK is not installed, or not the version this package was checked with."""
 
 
@@ -43,10 +43,10 @@ def cogment_problem() -> str | None:
 
 
 def require_cogment() -> None:
-    """Raise :class:`CogmentMissing` naming the install command unless cogment 2.10.1 is importable."""
+    """Raise :class:`CogmentMissingError` naming the install command unless cogment 2.10.1 is importable."""
     problem = cogment_problem()
     if problem is not None:
-        raise CogmentMissing(f"{problem}; install it without its stale pins: {INSTALL_COMMAND}")
+        raise CogmentMissingError(f"{problem}; install it without its stale pins: {INSTALL_COMMAND}")
 
 
 def is_cogment_import_error(error: BaseException) -> bool:

@@ -39,14 +39,17 @@ def test_config_show_prints_every_field_with_value_type_and_docstring(capsys):
 
 def test_docstrings_of_inherited_fields_are_found():
     docs = all_field_docs(RunConfig)
-    assert "seed" in docs and "tracking" in docs and "launcher" in docs
+    assert "seed" in docs
+    assert "tracking" in docs
+    assert "launcher" in docs
 
 
 def test_config_show_applies_overrides_and_seed(capsys):
     code, out, _ = run_cli(capsys, "config", "show", "--set", "curriculum.n_teachers=3", "--seed", "7")
     assert code == 0
     data = yaml.safe_load(out)
-    assert data["curriculum"]["n_teachers"] == 3 and data["seed"] == 7
+    assert data["curriculum"]["n_teachers"] == 3
+    assert data["seed"] == 7
     assert out.startswith("# mtasp run config: defaults + --set curriculum.n_teachers=3")
 
 
@@ -54,7 +57,8 @@ def test_config_validate_accepts_a_good_file_and_names_the_bad_key(tmp_path, cap
     good = tmp_path / "good.yaml"
     good.write_text("task: fetch-reach\ncurriculum:\n  n_teachers: 4\n")
     code, out, _ = run_cli(capsys, "config", "validate", str(good))
-    assert code == 0 and "valid (task fetch-reach, 4 teacher(s)" in out
+    assert code == 0
+    assert "valid (task fetch-reach, 4 teacher(s)" in out
     bad = tmp_path / "bad.yaml"
     bad.write_text("curriculum:\n  n_teacher: 4\n")
     code, _, err = run_cli(capsys, "config", "validate", str(bad))
@@ -63,19 +67,22 @@ def test_config_validate_accepts_a_good_file_and_names_the_bad_key(tmp_path, cap
                            "did you mean 'curriculum.n_teachers'?")
 
 
-@pytest.mark.parametrize("override, message", [
+@pytest.mark.parametrize(("override", "message"), [
     ("curiculum.episodes=3", "curiculum: unknown key; did you mean 'curriculum'?"),
     ("td3.batchsize=3", "td3.batchsize: unknown key; did you mean 'td3.batch_size'?"),
     ("zzz=1", "zzz: unknown key; known keys: task, seed,"),
 ])
 def test_an_unknown_key_suggests_the_closest_one(capsys, override, message):
     code, _, err = run_cli(capsys, "config", "show", "--set", override)
-    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_an_unknown_preset_suggests_the_closest_one(capsys):
     code, _, err = run_cli(capsys, "config", "show", "--preset", "fetch-reach-quik")
-    assert code == 2 and "did you mean 'fetch-reach-quick'?" in err
+    assert code == 2
+    assert "did you mean 'fetch-reach-quick'?" in err
 
 
 def test_train_help_lists_every_preset_with_what_it_is_for(capsys):
@@ -84,7 +91,9 @@ def test_train_help_lists_every_preset_with_what_it_is_for(capsys):
     out = capsys.readouterr().out
     for name in preset_names():
         assert re.search(rf"^  {re.escape(name)} +\S", out, re.M), name
-    assert "--seed" in out and "--track" in out and "mtasp config show" in out
+    assert "--seed" in out
+    assert "--track" in out
+    assert "mtasp config show" in out
 
 
 def test_the_run_folder_defaults_to_preset_seed_and_time():
@@ -121,5 +130,7 @@ def test_train_with_a_tracker_whose_extra_is_missing_names_the_extra(tmp_path, c
     for args in (["--track", "mlflow"], ["--set", "tracking.backend=mlflow"]):
         code, _, err = run_cli(capsys, "train", "--preset", "fetch-reach-quick", *args,
                                "--run-dir", str(tmp_path / "run"))
-        assert code == 2 and "pip install 'mtasp[mlflow]'" in err and len(err.strip().splitlines()) == 1
+        assert code == 2
+        assert "pip install 'mtasp[mlflow]'" in err
+        assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()

@@ -58,14 +58,17 @@ def test_track_mlflow_sends_metrics_config_and_plots_to_the_local_store(tmp_path
     uri = f"sqlite:///{tmp_path / 'runs' / 'mlflow.db'}"
     expected = [(int(r["episode"]), float(r["coverage"])) for r in read_table(run_dir, "metrics")]
     run, coverage = mlflow_metric(uri, "mtasp", "metrics/coverage")
-    assert coverage == expected and len(coverage) == EPISODES
+    assert coverage == expected
+    assert len(coverage) == EPISODES
     success = mlflow_metric(uri, "mtasp", "eval/success_rate")[1]
     assert [step for step, _ in success] == list(range(EPISODES + 1))
-    assert run.data.params["seed"] == "5" and run.data.params["tracking.backend"] == "mlflow"
+    assert run.data.params["seed"] == "5"
+    assert run.data.params["tracking.backend"] == "mlflow"
     from mlflow.tracking import MlflowClient
 
     artifacts = {a.path for a in MlflowClient(tracking_uri=uri).list_artifacts(run.info.run_id, "figures")}
-    assert "figures/plot.png" in artifacts and f"figures/coverage-{EPISODES:05d}.png" in artifacts
+    assert "figures/plot.png" in artifacts
+    assert f"figures/coverage-{EPISODES:05d}.png" in artifacts
     assert_figures_in_tensorboard(run_dir)
 
 
@@ -76,7 +79,8 @@ def test_track_wandb_runs_offline_and_its_run_file_holds_the_metrics(tmp_path):
     rows = wandb_history(the_wandb_run_file(run_dir))
     expected = [(int(r["episode"]), float(r["coverage"])) for r in read_table(run_dir, "metrics")]
     logged = [(row["episode"], row["metrics/coverage"]) for row in rows if "metrics/coverage" in row]
-    assert logged == expected and len(logged) == EPISODES
+    assert logged == expected
+    assert len(logged) == EPISODES
     assert sorted(row["episode"] for row in rows if "eval/success_rate" in row) == list(range(EPISODES + 1))
     assert any(row.get("figures/plot/_type") == "image-file" for row in rows)
     assert_figures_in_tensorboard(run_dir)

@@ -39,7 +39,8 @@ def wandb_records(path: Path) -> list[Any]:
             record = wandb_internal_pb2.Record()
             record.ParseFromString(pending)
             records.append(record)
-    assert records and records[-1].WhichOneof("record_type") == "exit", f"{path}: incomplete (no exit record)"
+    assert records, f"{path}: no records"
+    assert records[-1].WhichOneof("record_type") == "exit", f"{path}: incomplete (no exit record)"
     return records
 
 

@@ -44,19 +44,23 @@ def test_figures_reach_tensorboard_and_the_run_folder(fetch_reach, tmp_path):
         images = events.Images(f"figures/{name}")
         assert [image.step for image in images] == [2, 4]
         assert all(image.encoded_image_string[:8] == b"\x89PNG\r\n\x1a\n" for image in images)
-        assert images[0].width > 200 and images[0].height > 200
+        assert images[0].width > 200
+        assert images[0].height > 200
 
 
 def test_fetch_reach_is_drawn_in_two_projections_and_driving_over_its_arena(fetch_reach):
     space = goal_space(fetch_reach)
-    assert space.panels == ((0, 1), (0, 2)) and space.background is None
+    assert space.panels == ((0, 1), (0, 2))
+    assert space.background is None
     pytest.importorskip("pybullet")
     driving = make_task("driving-block")
     try:
         space = goal_space(driving)
         assert space.panels == ((0, 1),)
-        assert space.background is not None and space.background.shape == driving.spec.map_grid.size
-        assert space.background.any() and not space.background.all()  # walls around a free interior
+        assert space.background is not None
+        assert space.background.shape == driving.spec.map_grid.size
+        assert space.background.any()
+        assert not space.background.all()
     finally:
         driving.close()
 
@@ -67,7 +71,9 @@ def test_coverage_cells_mark_exactly_the_cells_holding_goals(fetch_reach):
     corner = low + 0.01 * (high - low)
     cells = coverage_cells(space, np.stack([corner, high - 0.01 * (high - low)]), (0, 1))
     assert cells.shape == (space.bins[1], space.bins[0])
-    assert cells.sum() == 2 and cells[0, 0] and cells[-1, -1]
+    assert cells.sum() == 2
+    assert cells[0, 0]
+    assert cells[-1, -1]
 
 
 def test_drawing_on_a_worker_thread_leaves_pyplot_alone(fetch_reach, tmp_path):

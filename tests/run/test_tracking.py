@@ -22,7 +22,8 @@ ROWS = [("metrics", {"episode": 1, "coverage": 0.25, "loss/student/q": -0.5, "no
 
 def send_a_run(settings: TrackingConfig, run_dir: Path, picture: Path) -> None:
     tracker = open_tracker(settings, run_dir, "r-test-1", CONFIG)
-    assert tracker is not None and tracker.tracker is not None
+    assert tracker is not None
+    assert tracker.tracker is not None
     for table, row in ROWS:
         tracker.log_metrics(table, row)
     tracker.log_files([picture])
@@ -30,7 +31,7 @@ def send_a_run(settings: TrackingConfig, run_dir: Path, picture: Path) -> None:
     tracker.close()
 
 
-@pytest.fixture()
+@pytest.fixture
 def picture(tmp_path: Path) -> Path:
     from matplotlib.figure import Figure
 
@@ -94,8 +95,10 @@ def test_mlflow_run_is_read_back_from_the_local_store(tmp_path, picture):
     assert coverage == [(1, 0.25), (2, 0.5)]
     assert mlflow_metric(uri, "unit", "eval/success_rate")[1] == [(0, 0.0), (2, 0.75)]
     assert mlflow_metric(uri, "unit", "metrics/loss/student/q")[1] == [(1, -0.5)]  # NaN left out
-    assert run.data.params["td3.batch_size"] == "16" and run.data.params["network.hidden_sizes"] == "[8, 8]"
-    assert run.info.status == "FINISHED" and run.info.run_name == "one"
+    assert run.data.params["td3.batch_size"] == "16"
+    assert run.data.params["network.hidden_sizes"] == "[8, 8]"
+    assert run.info.status == "FINISHED"
+    assert run.info.run_name == "one"
     assert (tmp_path / "runs" / "mlartifacts").is_dir()
     from mlflow.tracking import MlflowClient
 
@@ -115,7 +118,8 @@ def test_wandb_offline_run_is_read_back_from_its_run_file(tmp_path, picture, mon
     rows = wandb_history(path)
     coverage = [(row["episode"], row["metrics/coverage"]) for row in rows if "metrics/coverage" in row]
     success = [(row["episode"], row["eval/success_rate"]) for row in rows if "eval/success_rate" in row]
-    assert coverage == [(1, 0.25), (2, 0.5)] and success == [(0, 0.0), (2, 0.75)]
+    assert coverage == [(1, 0.25), (2, 0.5)]
+    assert success == [(0, 0.0), (2, 0.75)]
     assert not any("metrics/note" in row for row in rows)
     images = [row for row in rows if row.get("figures/plot/_type") == "image-file"]
     assert len(images) == 1
@@ -133,4 +137,5 @@ def test_a_failing_tracker_is_dropped_and_the_run_goes_on(caplog):
     guarded.log_metrics("metrics", {"episode": 2, "coverage": 0.2})  # no second error
     guarded.close()
     errors = [r for r in caplog.records if r.levelname == "ERROR"]
-    assert len(errors) == 1 and "the server went away" in errors[0].getMessage()
+    assert len(errors) == 1
+    assert "the server went away" in errors[0].getMessage()

@@ -32,7 +32,8 @@ def test_cogment_is_not_declared_and_its_imports_are():
     # what the SDK needs at run time (its requirements without an extra), only at newer versions
     needs = [Requirement(text) for text in importlib.metadata.requires("cogment") or []]
     runtime = {canonicalize_name(r.name) for r in needs if not r.marker}
-    assert runtime and runtime <= DECLARED, runtime - DECLARED
+    assert runtime
+    assert runtime <= DECLARED, runtime - DECLARED
 
 
 def test_one_pinned_version_everywhere():
@@ -48,7 +49,7 @@ def test_a_service_without_cogment_fails_with_the_install_command():
     result = without_cogment("import mtasp.app.trainer")
     assert result.returncode == 1
     last = result.stderr.strip().splitlines()[-1]
-    assert last.startswith("mtasp.sdk.requirement.CogmentMissing: the Cogment SDK is not installed")
+    assert last.startswith("mtasp.sdk.requirement.CogmentMissingError: the Cogment SDK is not installed")
     assert INSTALL_COMMAND in last
 
 
@@ -58,8 +59,10 @@ def test_the_cli_without_cogment_is_one_line_naming_the_command(tmp_path):
         result = without_cogment(f"from mtasp.cli import main; sys.exit(main({argv!r}))")
         assert result.returncode == 2, result.stderr
         lines = result.stderr.strip().splitlines()
-        assert "Traceback" not in result.stderr and len(lines) == 1, result.stderr
-        assert "the Cogment SDK is not installed" in result.stderr and INSTALL_COMMAND in result.stderr
+        assert "Traceback" not in result.stderr, result.stderr
+        assert len(lines) == 1, result.stderr
+        assert "the Cogment SDK is not installed" in result.stderr
+        assert INSTALL_COMMAND in result.stderr
     assert not (tmp_path / "run").exists()  # no service was started
 
 
