@@ -78,6 +78,7 @@ def test_the_wheel_carries_the_generated_spec_and_no_sources(installed):
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
     assert {"mtasp/spec/generated/cog_settings.py", "mtasp/spec/generated/mtasp_pb2.py",
+            "mtasp/spec/generated/mtasp_pb2.pyi", "mtasp/py.typed",
             "mtasp/config/presets/fetch-reach-quick.yaml", "mtasp/app/trainer/__main__.py"} <= names
     sources = ("tests/", "protos/", "benchmarks/", "cogment.yaml")
     assert not any(name.startswith(sources) for name in names)
