@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mtasp.commands.common import add_config_arguments, config_from_args
+from mtasp.commands.common import add_config_arguments, config_from_args, config_overrides
 from mtasp.commands.train import prepare_run_dir
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if args.from_goals is not None:
         from mtasp.intern.offline import default_run_dir, offline_run_config
 
-        config = offline_run_config(args.from_goals, args.preset, args.config, args.overrides)
+        config = offline_run_config(args.from_goals, args.preset, args.config, config_overrides(args))
         args.run_dir = args.run_dir or default_run_dir(args.from_goals)
     else:
         config = config_from_args(args)
@@ -78,6 +78,8 @@ def resumable_config(args: argparse.Namespace) -> RunConfig:
              if value]
     if args.baseline != "mtasp":
         given.append("--baseline")
+    if args.seed is not None:
+        given.append("--seed")
     if given:
         raise UserError(f"--resume continues a run with its own config.yaml; drop {', '.join(given)}")
     path = args.resume / "config.yaml"

@@ -113,13 +113,14 @@ def test_config_show_and_a_two_episode_local_run_outside_the_checkout(installed)
     shown = run([str(bin_dir / "mtasp"), "config", "show", "--preset", "fetch-reach-quick"], cwd=work).stdout
     assert "n_teachers: 2" in shown
     assert "# int: N, the number of teachers." in shown
-    overrides = ["task=fetch-reach", "curriculum.episodes=2", "curriculum.n_teachers=2",
+    overrides = ["curriculum.episodes=2", "curriculum.n_teachers=2",
                  "curriculum.goals_per_teacher=2", "curriculum.eval_every=1", "curriculum.eval_episodes=3",
                  "curriculum.teacher_steps=5", "curriculum.student_steps=5", "td3.batch_size=8",
                  "curriculum.student_updates_per_episode=2", "curriculum.teacher_updates_per_goal=1",
                  "network.hidden_sizes=[16, 16]"]
     sets = [arg for override in overrides for arg in ("--set", override)]
-    run([str(bin_dir / "mtasp"), "local", *sets, "--out", "local"], cwd=work)
-    rows = (work / "local" / "metrics.csv").read_text().splitlines()
+    local = [str(bin_dir / "mtasp"), "local", "--preset", "fetch-reach-quick", *sets, "--run-dir", "local"]
+    run([*local, "--quiet"], cwd=work)
+    rows = (work / "local" / "eval.csv").read_text().splitlines()
     assert rows[0].startswith("episode,")
     assert [row.split(",")[0] for row in rows[1:]] == ["0", "1", "2"]
