@@ -30,6 +30,7 @@ import grpc
 
 from mtasp.embedded.serving import SERVER_OPTIONS, add_port, wait_for_stop_signal
 from mtasp.errors import UserError
+from mtasp.sdk.requirement import COGMENT_VERSION, INSTALL_COMMAND
 
 T = TypeVar("T")
 log = logging.getLogger("mtasp.sdk")
@@ -43,7 +44,7 @@ def configure_logging(level: str = "info") -> None:
     logging.getLogger("cogment.sdk").setLevel(max(logging.WARNING, logging.getLogger().level))
 
 
-SUPPORTED_SDK = "2.10.1"  # the SDK whose private internals are patched below
+SUPPORTED_SDK = COGMENT_VERSION  # the SDK whose private internals are patched below (mtasp.sdk.requirement)
 
 
 def check_sdk_version(version: str) -> None:
@@ -51,7 +52,7 @@ def check_sdk_version(version: str) -> None:
     if version != SUPPORTED_SDK:
         raise UserError(f"cogment SDK {version} is installed, but MT-ASP patches private internals of "
                         f"{SUPPORTED_SDK} (cogment.context._make_server, Context._grpc_server); install "
-                        f"that one: pip install --no-deps cogment=={SUPPORTED_SDK}")
+                        f"that one: {INSTALL_COMMAND}")
 
 
 def _make_bound_server(served_endpoint: cogment.ServedEndpoint) -> tuple[grpc.aio.Server, int]:

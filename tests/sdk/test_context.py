@@ -15,7 +15,8 @@ from mtasp.errors import UserError
 def test_another_sdk_version_is_refused_with_a_clear_error(monkeypatch):
     monkeypatch.setattr(cogment, "__version__", "2.11.0")
     with pytest.raises(UserError, match=r"cogment SDK 2\.11\.0 is installed, but MT-ASP patches private "
-                                        r"internals of 2\.10\.1 .*pip install --no-deps cogment==2\.10\.1"):
+                                        r"internals of 2\.10\.1 .*pip install --no-deps "
+                                        r"--ignore-requires-python cogment==2\.10\.1"):
         importlib.reload(sdk_context)
     monkeypatch.undo()
     importlib.reload(sdk_context)
