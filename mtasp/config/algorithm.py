@@ -201,6 +201,10 @@ class MTASPConfig(ConfigBase):
     torch_threads: int = 1
     """torch intra-op threads for the learner (1 is fastest for these small nets when cores are
     shared; see benchmarks/updates.py)."""
+    stack_updates: bool = True
+    """Update the agents that share an architecture (the N teachers; the student and the intern) as
+    one batched computation (``mtasp.learning.stacked``): the same updates, to float rounding, at a
+    fraction of the per-call overhead (benchmarks/updates.py). False updates them one by one."""
     device: str = "cpu"
     """torch device of the learner's networks ("cpu", "cuda", ...); actors always use the CPU."""
     td3: TD3Config = field(default_factory=TD3Config)

@@ -28,6 +28,7 @@ from mtasp.learning.networks import ActionScaler
 from mtasp.learning.policy import policy_metadata
 from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn, make_success_fn
+from mtasp.learning.stacked import StackedTD3
 from mtasp.learning.td3 import TensorBatch
 from mtasp.roles import ROLES
 from mtasp.seeding import seed_sequence
@@ -37,6 +38,22 @@ from mtasp.trial.rollout import Phase, Rollout
 
 def teacher_name(index: int) -> str:
     return f"teacher/{index}"
+
+
+def stack_groups(agents: dict[str, Agent], plan: dict[str, int]) -> list[list[str]]:
+    """The agents of ``plan``, grouped into those that can be updated as one stacked computation.
+
+    One group shares the networks' architecture (teachers apart from the goal-conditioned
+    student and intern), the update count, and the phase of the policy delay (an intern
+    that started later may be one critic step off the student). Groups come in ``plan``'s
+    order, so every teacher is updated before the student reads them (its BC targets).
+    """
+    groups: dict[tuple, list[str]] = {}
+    for name, count in plan.items():
+        td3 = agents[name].td3
+        key = (agents[name].goal_conditioned, count, td3.updates % td3.config.policy_delay)
+        groups.setdefault(key, []).append(name)
+    return list(groups.values())
 
 
 class MTASPLearner:
@@ -131,27 +148,59 @@ class MTASPLearner:
     # ------------------------------------------------------------------ update
 
     def update(self) -> dict[str, float]:
-        """One episode's worth of updates for every agent; the mean metrics, per agent."""
+        """One episode's worth of updates for every agent; the mean metrics, per agent.
+
+        Agents that can share one batched computation (``config.stack_updates``; see
+        :func:`stack_groups`) are updated together, the others one by one; the results
+        are the same either way, to float rounding.
+        """
+        plan = self._update_plan()
+        groups = stack_groups(self.agents, plan) if self.config.stack_updates else [[n] for n in plan]
+        metrics: dict[str, float] = {}
+        for names in groups:
+            totals = self._stacked_updates(names, plan[names[0]]) if len(names) > 1 else {
+                names[0]: self._agent_updates(names[0], plan[names[0]])}
+            for name, values in totals.items():
+                if values:
+                    self.agents[name].version += 1
+                    self.counters[f"{name}_updates"] += len(values["critic_loss"])
+                    metrics.update({f"{name}/{key}": float(np.mean(v)) for key, v in values.items()})
+        return metrics
+
+    def _update_plan(self) -> dict[str, int]:
+        """Updates due this episode, per agent that can sample a minibatch (teachers first)."""
         c = self.config.curriculum
         plan = {name: c.goals_per_teacher * c.teacher_updates_per_goal
                 for name, agent in self.agents.items() if agent.role == "teacher"}
         plan.update({name: c.student_updates_per_episode for name, a in self.agents.items()
                      if a.role != "teacher"})
-        metrics: dict[str, float] = {}
-        for name, count in plan.items():
-            agent, totals = self.agents[name], defaultdict(list)
-            for _ in range(count):
-                batch = self.minibatch(agent)
-                if batch is None:
-                    break
-                bc_weight = c.bc_weight if agent.role == "student" else 0.0
-                for key, value in agent.td3.update(batch, bc_weight).items():
-                    totals[key].append(value)
-            if totals:
-                agent.version += 1
-                self.counters[f"{name}_updates"] += len(totals["critic_loss"])
-                metrics.update({f"{name}/{key}": float(np.mean(v)) for key, v in totals.items()})
-        return metrics
+        size = self.config.td3.batch_size
+        # The buffers do not grow during the updates: an agent that cannot sample now never will.
+        return {name: count for name, count in plan.items()
+                if count and len(self.agents[name].buffer) >= size}
+
+    def _bc_weight(self, agent: Agent) -> float:
+        return self.config.curriculum.bc_weight if agent.role == "student" else 0.0
+
+    def _agent_updates(self, name: str, count: int) -> dict[str, list[float]]:
+        agent, totals = self.agents[name], defaultdict(list)
+        for _ in range(count):
+            for key, value in agent.td3.update(self.minibatch(agent), self._bc_weight(agent)).items():
+                totals[key].append(value)
+        return totals
+
+    def _stacked_updates(self, names: list[str], count: int) -> dict[str, dict[str, list[float]]]:
+        agents = [self.agents[name] for name in names]
+        stacked = StackedTD3([agent.td3 for agent in agents])
+        bc_weights = [self._bc_weight(agent) for agent in agents]
+        totals: dict[str, dict[str, list[float]]] = {name: defaultdict(list) for name in names}
+        for _ in range(count):
+            results = stacked.update([self.minibatch(agent) for agent in agents], bc_weights)
+            for name, result in zip(names, results, strict=True):
+                for key, value in result.items():
+                    totals[name][key].append(value)
+        stacked.scatter()
+        return totals
 
     def minibatch(self, agent: Agent) -> TensorBatch | None:
         """The next minibatch of ``agent`` (None until its buffer holds one)."""
