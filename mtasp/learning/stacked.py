@@ -55,7 +55,9 @@ def _sequential(layers: nn.Sequential, stack: Stack, prefix: str, x: torch.Tenso
         elif isinstance(layer, nn.Conv2d):
             x = _conv(layer, stack, name, x)
         elif isinstance(layer, nn.ReLU):
-            x = torch.relu(x)
+            # In place: a fresh [N, B, width] tensor per layer is what costs, at N agents' size
+            # (the layer before never needs its output back for its own gradient).
+            x = torch.relu_(x) if isinstance(layers[index - 1], nn.Linear) else torch.relu(x)
         elif isinstance(layer, nn.Flatten):
             x = x.flatten(2)
         else:
@@ -90,11 +92,11 @@ def policy_forward(template: PolicyNet, stack: Stack, vector: torch.Tensor,
 
 
 def critic_forward(template: CriticNet, stack: Stack, vector: torch.Tensor, maps: torch.Tensor | None,
-                   action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """:meth:`CriticNet.forward` for N agents: each Q ``[N, B]``."""
+                   action: torch.Tensor, twin: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """:meth:`CriticNet.forward` for N agents: each Q ``[N, B]`` (Q2 None without ``twin``)."""
     x = torch.cat([_encode(template.encoder, stack, vector, maps), action], dim=2)
-    return (_sequential(template.q1, stack, "q1", x).squeeze(2),
-            _sequential(template.q2, stack, "q2", x).squeeze(2))
+    q1 = _sequential(template.q1, stack, "q1", x).squeeze(2)
+    return q1, (_sequential(template.q2, stack, "q2", x).squeeze(2) if twin else None)
 
 
 def stack_modules(modules: list[nn.Module], trainable: bool) -> tuple[Stack, list[str]]:
@@ -295,7 +297,7 @@ class StackedTD3:
         actions = policy_forward(self.policy_template, self.policy, batch.vector, batch.maps)
         # Gradients through the critic, not for its weights (as TD3._actor_step).
         frozen = {name: value.detach() for name, value in self.critic.items()}
-        q1, _ = critic_forward(self.critic_template, frozen, batch.vector, batch.maps, actions)
+        q1, _ = critic_forward(self.critic_template, frozen, batch.vector, batch.maps, actions, twin=False)
         actor_q = _row_mean(q1, batch.rows)
         penalty = _row_mean((actions ** 2).mean(2), batch.rows)
         losses = -actor_q + self.config.action_l2 * penalty
