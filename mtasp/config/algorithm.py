@@ -205,6 +205,10 @@ class MTASPConfig(ConfigBase):
     """Update the agents that share an architecture (the N teachers; the student and the intern) as
     one batched computation (``mtasp.learning.stacked``): the same updates, to float rounding, at a
     fraction of the per-call overhead (benchmarks/updates.py). False updates them one by one."""
+    lockstep_rollouts: bool = True
+    """In the in-process loop (``mtasp local``), step an episode's N * m rollouts together, each on its
+    own simulator, with one batched forward pass per role per step (``mtasp.learning.rollouts``):
+    the same rollouts, to float rounding, as one after another (False)."""
     device: str = "cpu"
     """torch device of the learner's networks ("cpu", "cuda", ...); actors always use the CPU."""
     td3: TD3Config = field(default_factory=TD3Config)

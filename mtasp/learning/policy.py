@@ -45,6 +45,34 @@ def observation_inputs(spec: TaskSpec, role: str, observation: TaskObservation,
     return vector, torch.from_numpy(maps).to(torch.float32)
 
 
+def batch_inputs(spec: TaskSpec, role: str, observations: list[TaskObservation],
+                 block: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """:func:`observation_inputs` of several observations at once, one row each."""
+    goal_conditioned = is_goal_conditioned(role)
+    if goal_conditioned and any(o.desired_goal is None for o in observations):
+        raise ValueError(f"the {role} needs observations with a desired goal")
+    vectors = [np.concatenate([o.vector, o.desired_goal]) if goal_conditioned else o.vector
+               for o in observations]
+    vector = torch.from_numpy(np.stack(vectors).astype(np.float32))
+    if spec.occupancy_map is None:
+        return vector, None
+    goals = np.stack([o.desired_goal for o in observations]) if goal_conditioned else None
+    car_obstacles = np.stack([np.asarray(o.occupancy_map[:2], dtype=np.uint8) for o in observations])
+    return vector, torch.from_numpy(network_maps(spec, block, car_obstacles, goals)).to(torch.float32)
+
+
+def explore(actions: np.ndarray, explore_sigma: float, rngs: list[np.random.Generator]) -> np.ndarray:
+    """Normalised actions plus each row's Gaussian noise from its own generator, clipped to [-1, 1].
+
+    Row i draws exactly what :meth:`Policy.act` draws for it alone, so a rollout's noise does
+    not depend on which other rollouts were batched with it.
+    """
+    if explore_sigma <= 0.0:
+        return actions
+    return np.stack([np.clip(a + rng.normal(0.0, explore_sigma, a.shape), -1.0, 1.0)
+                     for a, rng in zip(actions, rngs, strict=True)])
+
+
 def policy_metadata(spec: TaskSpec, role: str, version: int) -> dict[str, str]:
     return {"kind": "policy", "task": spec.name, "role": role, "version": str(version)}
 
@@ -70,6 +98,13 @@ class Policy:
         if explore_sigma > 0.0:
             action = np.clip(action + rng.normal(0.0, explore_sigma, action.shape), -1.0, 1.0)
         return self.scaler.to_env(action)
+
+    @torch.no_grad()
+    def act_batch(self, observations: list[TaskObservation], explore_sigma: float,
+                  rngs: list[np.random.Generator]) -> np.ndarray:
+        """:meth:`act` for several observations in one forward pass; row i's noise from ``rngs[i]``."""
+        actions = self.net(*batch_inputs(self.spec, self.role, observations, self.block)).numpy()
+        return self.scaler.to_env(explore(actions, explore_sigma, rngs))
 
     def to_bytes(self) -> bytes:
         return weights.to_bytes({"policy": self.net}, policy_metadata(self.spec, self.role, self.version))
