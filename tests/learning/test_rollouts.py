@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from mtasp.learning.learner import MTASPLearner
-from mtasp.learning.loop import _Actors, _play_episode, run_algorithm1
+from mtasp.learning.loop import _Actors, _play_episode, evaluate, run_algorithm1
 from mtasp.learning.policy import Policy
 from mtasp.learning.rollouts import StackedPolicies, rollout_rng
 from tests.learning.conftest import tiny_config
@@ -120,3 +120,17 @@ def test_stacked_teachers_act_as_each_teacher_alone() -> None:
     np.testing.assert_allclose(stacked, np.stack(alone), rtol=RTOL, atol=ATOL)
     clean = [policies[k].act(observations[0], 0.0, rollout_rng(0)) for k in range(3)]
     assert not np.allclose(clean[0], clean[2])  # the teachers differ, so the rows must be routed right
+
+
+def test_lockstep_evaluation_equals_sequential_evaluation() -> None:
+    config = tiny_config("toy-point", "curriculum.student_steps=30")
+    task = ToyTask()
+    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    seek = Policy(task.spec, "student", config.network)
+    seek.load_bytes(learner.policy_bytes("student"))
+    seeds = np.arange(11)
+    alone = [evaluate(task, seek, 1, 30, seeds[i:]) for i in range(11)]
+    assert 0 < sum(alone) < 11  # some goals reached, some not: the rate says which
+    for lanes in (1, 4, 11):
+        lockstep = evaluate(task, seek, 11, 30, seeds, [ToyTask() for _ in range(lanes)])
+        assert lockstep == pytest.approx(sum(alone) / 11)
