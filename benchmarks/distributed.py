@@ -9,8 +9,16 @@ updates included, as in the in-process loop). The in-process rate is the same co
 ``run_algorithm1``'s wall time. Both runs are measured here, side by side, on this machine.
 
     .venv/bin/python benchmarks/distributed.py --json distributed.json [--episodes 10] [--in-flight 1 2 4 8]
+    .venv/bin/python benchmarks/distributed.py --lockstep-only --json lockstep.json
 
 Target: distributed / in-process >= 0.5 at the preset's trials in flight.
+
+Lockstep against sequential, in process (``lockstep_rollouts`` and ``stack_updates`` on,
+against both off: the loop as it was), on FetchReach and on driving block, in the same
+run: (1) acting alone, env steps/s of an episode's rollouts (untrained policies; episodes
+of the two alternate, so load from other processes falls on both alike); (2) the whole
+loop (rollouts, updates, evaluations), env steps/s over ``run_algorithm1``'s wall time.
+Target: lockstep >= 3x sequential.
 """
 
 from __future__ import annotations
@@ -38,7 +46,67 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
     parser.add_argument("--in-flight", type=int, nargs="+", default=[1, 2, 4, 8], metavar="P")
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the results here")
+    parser.add_argument("--lockstep-only", action="store_true",
+                        help="only the in-process lockstep-vs-sequential section")
+    parser.add_argument("--lockstep-episodes", type=int, default=4,
+                        help="episodes per mode of the lockstep section's acting figure")
     return parser.parse_args(argv)
+
+
+def acting_rates(preset: str, episodes: int) -> dict:
+    """Env steps/s of an episode's rollouts, one after another and in lockstep (same policies, seeds)."""
+    import numpy as np
+
+    from mtasp.learning.learner import MTASPLearner
+    from mtasp.learning.loop import _Actors, _play_episode
+    from mtasp.tasks.catalog import make_task
+
+    config = load_run_config(preset, None, []).algorithm()
+    c = config.curriculum
+    task = make_task(config.task)
+    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    lanes = [make_task(config.task) for _ in range(c.n_teachers * c.goals_per_teacher)]
+    actors = {"sequential": _Actors(learner), "lockstep": _Actors(learner, lanes)}
+    steps, wall = {mode: 0 for mode in actors}, {mode: 0.0 for mode in actors}
+    for episode in range(episodes):
+        for mode, actor in actors.items():
+            before = _env_steps(learner.counters)
+            started = time.perf_counter()
+            _play_episode(task, actor, config, episode, np.random.default_rng(episode), [])
+            wall[mode] += time.perf_counter() - started
+            steps[mode] += _env_steps(learner.counters) - before
+    rates = {mode: steps[mode] / wall[mode] for mode in actors}
+    return {"preset": preset, "episodes": episodes, "env_steps": steps, "wall_s": wall,
+            "env_steps_per_s": rates, "ratio": rates["lockstep"] / rates["sequential"]}
+
+
+def _env_steps(counters) -> int:
+    return sum(counters[f"{role}_env_steps"] for role in ("teacher", "student", "intern"))
+
+
+def whole_loop_rates(preset: str, episodes: int) -> dict:
+    """The whole in-process loop, as it was (both off) and with lockstep rollouts and stacked updates."""
+    modes = {"sequential": ["lockstep_rollouts=false", "stack_updates=false"],
+             "lockstep": ["lockstep_rollouts=true", "stack_updates=true"]}
+    runs = {mode: in_process([f"curriculum.episodes={episodes}", *sets], preset)
+            for mode, sets in modes.items()}
+    return {"preset": preset, "episodes": episodes, "runs": runs,
+            "ratio": runs["lockstep"]["env_steps_per_s"] / runs["sequential"]["env_steps_per_s"]}
+
+
+def lockstep_section(episodes: int) -> dict:
+    print("lockstep vs sequential, in process (one thread):", flush=True)
+    out = {}
+    for preset in ("fetch-reach-quick", "driving-block"):
+        acting, whole = acting_rates(preset, episodes), whole_loop_rates(preset, max(2, episodes // 2))
+        out[preset] = {"acting": acting, "whole_loop": whole}
+        rates = acting["env_steps_per_s"]
+        print(f"  {preset:18s} acting: sequential {rates['sequential']:6.0f}  "
+              f"lockstep {rates['lockstep']:6.0f}"
+              f" env steps/s = {acting['ratio']:.2f}x;  whole loop: "
+              f"{whole['runs']['sequential']['env_steps_per_s']:6.0f} vs "
+              f"{whole['runs']['lockstep']['env_steps_per_s']:6.0f} = {whole['ratio']:.2f}x", flush=True)
+    return out
 
 
 def in_process(overrides: list[str], preset: str) -> dict:
@@ -48,8 +116,7 @@ def in_process(overrides: list[str], preset: str) -> dict:
     started = time.perf_counter()
     result = run_algorithm1(config)
     wall = time.perf_counter() - started
-    counters = result.learner.counters
-    steps = sum(counters[f"{role}_env_steps"] for role in ("teacher", "student", "intern"))
+    steps = _env_steps(result.learner.counters)
     return {"env_steps": steps, "wall_s": wall, "env_steps_per_s": steps / wall}
 
 
@@ -72,6 +139,15 @@ def distributed(overrides: list[str], preset: str, in_flight: int, work: Path) -
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    lockstep = lockstep_section(args.lockstep_episodes)
+    if args.lockstep_only:
+        if args.json:
+            document = {"benchmark": "distributed", "lockstep": lockstep}
+            args.json.write_text(json.dumps(document, indent=2) + "\n")
+        return 0
     overrides = [f"curriculum.episodes={args.episodes}", *args.overrides]
     preset_p = load_run_config(args.preset, None, overrides).launcher.trials_in_flight
     baseline = in_process(overrides, args.preset)
@@ -94,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         "preset_in_flight": preset_p,
         "scaling_vs_fewest_in_flight": {str(p): r["env_steps_per_s"] / one for p, r in runs.items()},
         "target_ratio": 0.5,
+        "lockstep": lockstep,
     }
     print(f"ratio at P={preset_p}: {result['ratio_at_preset_in_flight']:.2f} (target >= 0.5)")
     if args.json:

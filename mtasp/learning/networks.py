@@ -81,8 +81,23 @@ class RunningNormalizer(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.enabled:
             return x
-        std = torch.sqrt(self.var + 1e-8).to(x.dtype)
-        return torch.clamp((x - self.mean.to(x.dtype)) / std, -self.clip, self.clip)
+        mean, std = self.statistics(x.dtype)
+        return torch.clamp((x - mean) / std, -self.clip, self.clip)
+
+    def statistics(self, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, std) in ``dtype``, recomputed only after the statistics changed.
+
+        Every in-place change of a buffer (``update``, ``load_state_dict``, a ``copy_``)
+        bumps its version counter, which keys the cache; the conversion was a third of
+        the normaliser's cost, paid on every forward pass.
+        """
+        key = (self.mean._version, self.var._version, id(self.mean), id(self.var), dtype)
+        cached = getattr(self, "_cached", None)
+        if cached is None or cached[0] != key:
+            std = torch.sqrt(self.var + 1e-8).to(dtype)
+            cached = (key, self.mean.to(dtype), std)
+            self._cached = cached
+        return cached[1], cached[2]
 
 
 def _conv_stack(in_channels: int, channels: tuple[int, ...], strides: list[int]) -> nn.Sequential:
@@ -178,6 +193,10 @@ class CriticNet(nn.Module):
                 action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([self.encoder(vector, maps), action], dim=1)
         return self.q1(x).squeeze(1), self.q2(x).squeeze(1)
+
+    def q1_only(self, vector: torch.Tensor, maps: torch.Tensor | None, action: torch.Tensor) -> torch.Tensor:
+        """Q1 alone (the actor loss needs no Q2): ``[B]``."""
+        return self.q1(torch.cat([self.encoder(vector, maps), action], dim=1)).squeeze(1)
 
 
 def make_networks(spec: TaskSpec, role: str, config: NetworkConfig) -> tuple[PolicyNet, CriticNet]:

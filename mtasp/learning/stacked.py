@@ -112,6 +112,15 @@ def stack_modules(modules: list[nn.Module], trainable: bool) -> tuple[Stack, lis
 # --------------------------------------------------------------------------- Adam, per agent
 
 
+def _adam_settings(optimizer: torch.optim.Adam) -> tuple[float, float, float, float]:
+    """(lr, beta1, beta2, eps) of a plain Adam (a checkpoint gives the betas back as a list)."""
+    group = optimizer.param_groups[0]
+    if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
+        raise ValueError("stacked updates implement plain Adam (no weight decay, amsgrad or maximize)")
+    beta1, beta2 = group["betas"]
+    return float(group["lr"]), float(beta1), float(beta2), float(group["eps"])
+
+
 class StackedAdam:
     """Adam (as ``torch.optim.Adam`` with its defaults) on stacked tensors, one step count per agent.
 
@@ -122,13 +131,10 @@ class StackedAdam:
 
     def __init__(self, stack: Stack, names: list[str], optimizers: list[torch.optim.Adam],
                  modules: list[nn.Module]) -> None:
-        group = optimizers[0].param_groups[0]
-        self.lr, (self.beta1, self.beta2), self.eps = group["lr"], group["betas"], group["eps"]
-        for optimizer in optimizers:
-            g = optimizer.param_groups[0]
-            if (g["lr"], g["betas"], g["eps"], g["weight_decay"], g["amsgrad"]) != (
-                    self.lr, (self.beta1, self.beta2), self.eps, 0, False):
-                raise ValueError("stacked agents need the same plain Adam settings")
+        settings = {_adam_settings(optimizer) for optimizer in optimizers}
+        if len(settings) != 1:
+            raise ValueError(f"stacked agents need the same Adam settings, got {sorted(settings)}")
+        self.lr, self.beta1, self.beta2, self.eps = settings.pop()
         self.stack, self.names = stack, names
         params = [dict(m.named_parameters()) for m in modules]
         first = [opt.state.get(p[names[0]], {}) for opt, p in zip(optimizers, params, strict=True)]

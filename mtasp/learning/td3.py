@@ -91,6 +91,19 @@ def bc_loss(actions: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> 
     return (squared * mask).sum() / mask.sum().clamp(min=1.0)
 
 
+def policy_device_supports_fused(network: nn.Module) -> bool:
+    """Whether the fused Adam runs on ``network``'s device (CPU and CUDA do)."""
+    return next(network.parameters()).device.type in ("cpu", "cuda")
+
+
+def _step(optimizer: torch.optim.Optimizer, params: list[nn.Parameter], loss: torch.Tensor) -> None:
+    """One optimiser step on ``loss``'s gradients for ``params`` alone (no ``zero_grad`` walk)."""
+    grads = torch.autograd.grad(loss, params)
+    for param, grad in zip(params, grads, strict=True):
+        param.grad = grad
+    optimizer.step()
+
+
 class TD3:
     """One agent's TD3 learner: online and target networks, their optimisers, the update rule."""
 
@@ -100,9 +113,16 @@ class TD3:
         self.policy, self.critic = policy, critic
         self.policy_target = copy.deepcopy(policy).requires_grad_(False)
         self.critic_target = copy.deepcopy(critic).requires_grad_(False)
-        self.policy_optimizer = torch.optim.Adam(policy.parameters(), lr=config.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr)
+        # The fused Adam is one kernel for all of a network's tensors: at 64x64, an update is
+        # bound by per-call overhead, and the per-tensor loop was a fifth of it.
+        fused = policy_device_supports_fused(policy)
+        self.policy_optimizer = torch.optim.Adam(policy.parameters(), lr=config.actor_lr, fused=fused)
+        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, fused=fused)
         self.generator = generator
+        # Parameter lists walked once here, not on every update.
+        self._pairs = [(list(t.parameters()), list(o.parameters()), list(t.buffers()), list(o.buffers()))
+                       for t, o in ((self.policy_target, policy), (self.critic_target, critic))]
+        self._policy_params, self._critic_params = list(policy.parameters()), list(critic.parameters())
         self.updates = 0          # critic updates so far
         self.actor_updates = 0
 
@@ -116,10 +136,16 @@ class TD3:
         self.updates += 1
         if self.updates % self.config.policy_delay == 0:
             metrics.update(self._actor_step(batch, bc_weight))
-            soft_update(self.policy_target, self.policy, self.config.tau)
-            soft_update(self.critic_target, self.critic, self.config.tau)
+            self._soft_updates()
             self.actor_updates += 1
         return metrics
+
+    @torch.no_grad()
+    def _soft_updates(self) -> None:
+        """:func:`soft_update` of both target networks, on the cached parameter lists."""
+        for target, online, target_buffers, online_buffers in self._pairs:
+            torch._foreach_lerp_(target, online, self.config.tau)
+            torch._foreach_copy_(target_buffers, online_buffers)
 
     def _critic_step(self, batch: TensorBatch) -> dict[str, float]:
         c = self.config
@@ -131,17 +157,14 @@ class TD3:
                                torch.minimum(q1_next, q2_next), c.discount)
         q1, q2 = self.critic(batch.vector, batch.maps, batch.action)
         loss = mse_loss(q1, target) + mse_loss(q2, target)
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic_optimizer.step()
+        _step(self.critic_optimizer, self._critic_params, loss)
         return {"critic_loss": loss.item(), "q": q1.mean().item()}
 
     def _actor_step(self, batch: TensorBatch, bc_weight: float) -> dict[str, float]:
         actions = self.policy(batch.vector, batch.maps)
-        # The actor loss needs gradients through the critic, not for its weights.
-        self.critic.requires_grad_(False)
-        q1, _ = self.critic(batch.vector, batch.maps, actions)
-        self.critic.requires_grad_(True)
+        # The actor loss needs gradients through the critic, not for its weights: the
+        # gradients are taken for the policy's parameters alone (autograd.grad below).
+        q1 = self.critic.q1_only(batch.vector, batch.maps, actions)
         # The L2 penalty on post-tanh actions (mean over batch and dimensions, as in the HER
         # baselines) keeps the actor off the +/-1 plateau, where tanh's gradient vanishes and
         # a saturated actor never recovers.
@@ -154,8 +177,6 @@ class TD3:
             bc = bc_loss(self.policy(bc_vector, bc_maps), bc_target, bc_mask)
             loss = loss + bc_weight * bc
             metrics["bc_loss"] = float(bc.detach())
-        self.policy_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.policy_optimizer.step()
+        _step(self.policy_optimizer, self._policy_params, loss)
         metrics["actor_loss"] = float(loss.detach())
         return metrics

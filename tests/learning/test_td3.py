@@ -118,6 +118,9 @@ class _MoreIsBetter(torch.nn.Module):
     def forward(self, vector, maps, action):
         return action.sum(1), action.sum(1)
 
+    def q1_only(self, vector, maps, action):  # what the actor step asks for
+        return action.sum(1)
+
 
 def test_action_penalty_keeps_the_actor_off_saturation() -> None:
     final = {}
