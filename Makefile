@@ -16,7 +16,7 @@ TORCH_WHEELS ?= /opt/wheels
 LOCK_FLAGS := --generate-hashes --python-version 3.11 --python-platform x86_64-manylinux_2_28 \
 	--find-links $(TORCH_WHEELS) --quiet
 
-.PHONY: setup spec check-spec lint typecheck test test-fast train clean lock
+.PHONY: setup spec check-spec lint typecheck test test-fast train bench clean lock
 
 setup: $(STAMP) spec
 
@@ -63,6 +63,20 @@ test-fast: setup lint check-spec
 
 train: setup
 	$(VENV)/bin/mtasp train --preset fetch-reach-quick --run-dir runs/quickstart --overwrite
+
+BENCH_STAMP := $(VENV)/.bench-installed
+BENCH_OUT ?= runs/bench
+
+$(BENCH_STAMP): requirements-bench.txt $(STAMP)
+	$(PY) -m pip install --quiet -r requirements-bench.txt
+	touch $@
+
+# The throughput benchmarks, each writing its JSON to $(BENCH_OUT)/ (about 15 minutes on 2 cores).
+bench: setup $(BENCH_STAMP)
+	mkdir -p $(BENCH_OUT)
+	nice -n 10 $(PY) benchmarks/updates.py --stacked-only --json $(BENCH_OUT)/updates.json
+	nice -n 10 $(PY) benchmarks/distributed.py --lockstep-only --json $(BENCH_OUT)/lockstep.json
+	nice -n 10 $(PY) benchmarks/peers.py --json $(BENCH_OUT)/peers.json
 
 clean:
 	rm -rf $(VENV) mtasp/spec/generated

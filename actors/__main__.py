@@ -21,6 +21,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=2, help="policy inference threads (default 2)")
     parser.add_argument("--wait-timeout", type=float, default=120.0, metavar="S",
                         help="how long a trial waits for the weights it needs (default 120 s)")
+    parser.add_argument("--batch-window-ms", type=float, default=2.0, metavar="MS",
+                        help="how long an action waits for other trials' to share a forward pass (default 2)")
     parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     return parser.parse_args(argv)
 
@@ -28,13 +30,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 async def serve(args: argparse.Namespace) -> None:
     context = make_context("mtasp-actors")
     registry = await context.get_model_registry_v2(cogment.Endpoint(args.model_registry))
-    await serve_service(context, ActorService(registry, args.workers, args.wait_timeout), args.port)
+    await serve_service(context, ActorService(registry, args.workers, args.wait_timeout,
+                                                 args.batch_window_ms / 1000), args.port)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     configure_logging(args.log_level)
-    # Batch-of-one inference: intra-op threads only contend with the other trials' threads.
+    # Small batches: intra-op threads would only contend with the other trials' threads.
     torch.set_num_threads(1)
     return run_service("actors", serve(args))
 

@@ -149,12 +149,14 @@ def update_rates(seconds: float, peak: float) -> list[dict]:
         row = {"hidden": list(hidden), "batch": BATCH, "matmul_peak_gflops": round(peak, 1)}
         for name in steps:
             gflops = rates[name] * flops[name] / 1e9
-            row[name] = {"updates_per_s": round(rates[name], 1), "mflop_per_update": round(flops[name] / 1e6, 2),
+            row[name] = {"updates_per_s": round(rates[name], 1),
+                         "mflop_per_update": round(flops[name] / 1e6, 2),
                          "gflops": round(gflops, 2), "fraction_of_peak": round(gflops / peak, 3)}
         row["ratio"] = round(rates["ours"] / rates["sb3"], 2)
         rows.append(row)
         print(f"  {hidden[0]}x{hidden[1]}: ours {rates['ours']:7.1f}  sb3 {rates['sb3']:7.1f} updates/s"
-              f" = {row['ratio']:.2f}x;  GFLOP/s ours {row['ours']['gflops']:.1f}, sb3 {row['sb3']['gflops']:.1f}"
+              f" = {row['ratio']:.2f}x;  GFLOP/s ours {row['ours']['gflops']:.1f}, "
+              f"sb3 {row['sb3']['gflops']:.1f}"
               f" (matmul peak {peak:.0f})", flush=True)
     return rows
 
@@ -194,7 +196,8 @@ def our_loop(form: str, hidden: tuple[int, int], steps: int) -> dict:
     env_steps = sum(counters[f"{role}_env_steps"] for role in ("teacher", "student", "intern"))
     updates = sum(v for k, v in counters.items() if k.endswith("_updates"))
     return {"form": form, "episodes": episodes, "env_steps": env_steps, "wall_s": round(wall, 2),
-            "env_steps_per_s": round(env_steps / wall, 1), "updates_per_env_step": round(updates / env_steps, 2)}
+            "env_steps_per_s": round(env_steps / wall, 1),
+            "updates_per_env_step": round(updates / env_steps, 2)}
 
 
 def loop_rates(steps: int) -> list[dict]:

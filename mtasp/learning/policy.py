@@ -61,16 +61,25 @@ def batch_inputs(spec: TaskSpec, role: str, observations: list[TaskObservation],
     return vector, torch.from_numpy(network_maps(spec, block, car_obstacles, goals)).to(torch.float32)
 
 
-def explore(actions: np.ndarray, explore_sigma: float, rngs: list[np.random.Generator]) -> np.ndarray:
-    """Normalised actions plus each row's Gaussian noise from its own generator, clipped to [-1, 1].
+def explore(actions: np.ndarray, sigmas: float | list[float], rngs: list[np.random.Generator],
+            scaler: ActionScaler) -> np.ndarray:
+    """Normalised actions plus each row's Gaussian noise from its own generator, in the task's units.
 
-    Row i draws exactly what :meth:`Policy.act` draws for it alone, so a rollout's noise does
-    not depend on which other rollouts were batched with it.
+    ``sigmas`` is one std for every row, or one per row (0: no noise, no draw). Row i gets
+    exactly what :meth:`Policy.act` gives it alone, to the bit: the same draws from its own
+    generator, and the same float precision (a noisy row is float64 until it is scaled), so a
+    rollout does not depend on which others were batched with it.
     """
-    if explore_sigma <= 0.0:
-        return actions
-    return np.stack([np.clip(a + rng.normal(0.0, explore_sigma, a.shape), -1.0, 1.0)
-                     for a, rng in zip(actions, rngs, strict=True)])
+    per_row = [float(sigmas)] * len(actions) if isinstance(sigmas, float | int) else list(sigmas)
+    noisy = np.asarray([sigma > 0.0 for sigma in per_row], dtype=bool)
+    out = np.empty(actions.shape, np.float32)
+    if (~noisy).any():
+        out[~noisy] = scaler.to_env(actions[~noisy])
+    if noisy.any():
+        rows = [np.clip(actions[i] + rngs[i].normal(0.0, per_row[i], actions[i].shape), -1.0, 1.0)
+                for i in np.flatnonzero(noisy)]
+        out[noisy] = scaler.to_env(np.stack(rows))
+    return out
 
 
 def policy_metadata(spec: TaskSpec, role: str, version: int) -> dict[str, str]:
@@ -99,12 +108,16 @@ class Policy:
             action = np.clip(action + rng.normal(0.0, explore_sigma, action.shape), -1.0, 1.0)
         return self.scaler.to_env(action)
 
-    @torch.no_grad()
-    def act_batch(self, observations: list[TaskObservation], explore_sigma: float,
+    def act_batch(self, observations: list[TaskObservation], explore_sigma: float | list[float],
                   rngs: list[np.random.Generator]) -> np.ndarray:
-        """:meth:`act` for several observations in one forward pass; row i's noise from ``rngs[i]``."""
-        actions = self.net(*batch_inputs(self.spec, self.role, observations, self.block)).numpy()
-        return self.scaler.to_env(explore(actions, explore_sigma, rngs))
+        """:meth:`act` for several observations in one forward pass; row i's noise from ``rngs[i]``.
+
+        ``explore_sigma`` is one std for all rows or one per row (trials of an actor service
+        may mix training and evaluation).
+        """
+        with torch.no_grad():
+            actions = self.net(*batch_inputs(self.spec, self.role, observations, self.block)).numpy()
+        return explore(actions, explore_sigma, rngs, self.scaler)
 
     def to_bytes(self) -> bytes:
         return weights.to_bytes({"policy": self.net}, policy_metadata(self.spec, self.role, self.version))

@@ -168,7 +168,7 @@ class StackedPolicies:
         actions = np.empty((len(observations), out.shape[-1]), out.dtype)
         for k, slot in enumerate(slots):
             actions[slot] = out[k, :len(slot)]
-        return first.scaler.to_env(explore(actions, explore_sigma, rngs))
+        return explore(actions, explore_sigma, rngs, first.scaler)
 
 
 @dataclass
