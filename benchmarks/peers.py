@@ -14,10 +14,13 @@ SB3 is a benchmark-only dependency (``requirements-bench.txt``; ``make bench`` i
    against the single-thread matmul rate measured here (256x256x256 float32), the limit.
    Targets: >= 2x at 64x64, >= 1.0x at 256x256.
 2. **The full training loop's env steps/s**, one update per env step: SB3 ``learn`` (one
-   gradient step per env step) against our in-process loop in its TD3+HER form (the
-   no-curriculum baseline, ``student_updates_per_episode`` = the episode's step limit) and
-   in its MT-ASP form (4 teachers, lockstep rollouts, stacked updates, each agent updated
-   once per env step of its own). Updates per env step are reported for each. Target >= 1.5x.
+   gradient step per env step) against our in-process loop's body (``run_algorithm1``
+   without its evaluations) in its TD3+HER form (the no-curriculum baseline, 8 goals of 50
+   steps per episode, 400 updates) and in its MT-ASP form (4 teachers, lockstep rollouts,
+   stacked updates, each agent updated once per env step of its own). An episode of ours
+   and 400 steps of SB3 alternate until ours has run ``--loop-steps``. Updates per env step
+   are reported for each (ours ends an attempt on success, so it runs a little over 1).
+   Target >= 1.5x.
 
 The machine's cores are shared: absolute figures move with the load; the ratios are the result.
 """
@@ -161,57 +164,89 @@ def update_rates(seconds: float, peak: float) -> list[dict]:
     return rows
 
 
-def sb3_loop(hidden: tuple[int, int], steps: int, warmup: int) -> dict:
-    """SB3 TD3+HER ``learn``: env steps/s with one gradient step per env step, after ``warmup`` steps."""
-    model = sb3_model(hidden, seed=0, learning_starts=warmup)
-    model.learn(total_timesteps=warmup + 100)
-    start = time.perf_counter()
-    model.learn(total_timesteps=steps, reset_num_timesteps=False)
-    wall = time.perf_counter() - start
-    return {"env_steps": steps, "wall_s": round(wall, 2), "env_steps_per_s": round(steps / wall, 1),
-            "updates_per_env_step": 1.0}
+class Sb3Loop:
+    """SB3 TD3+HER ``learn``, one gradient step per env step, run in chunks of env steps."""
+
+    def __init__(self, hidden: tuple[int, int], warmup: int) -> None:
+        self.model = sb3_model(hidden, seed=0, learning_starts=warmup)
+        self.model.learn(total_timesteps=warmup + 100)  # past learning_starts: every step trains
+
+    def run(self, steps: int) -> tuple[int, int]:
+        self.model.learn(total_timesteps=steps, reset_num_timesteps=False)
+        return steps, steps
 
 
-def our_loop(form: str, hidden: tuple[int, int], steps: int) -> dict:
-    """Our in-process loop, ~``steps`` training env steps, one update per env step of each agent."""
-    from mtasp.learning.loop import run_algorithm1
+class OurLoop:
+    """Our in-process loop's body (rollouts, replay, updates, weight sync), one episode per call.
 
-    sets = [f"network.hidden_sizes=[{hidden[0]},{hidden[1]}]", f"td3.batch_size={BATCH}", "torch_threads=1",
-            "curriculum.student_steps=50", "curriculum.eval_episodes=1", "curriculum.eval_every=100000"]
-    if form == "td3_her":  # the no-curriculum baseline: TD3 + HER "future" on random goals
-        goals = 8
-        sets += ["curriculum.mode=none", f"curriculum.goals_per_teacher={goals}",
-                 f"curriculum.student_updates_per_episode={goals * 50}"]
-        per_episode = goals * 50
-    else:  # MT-ASP: 4 teachers, 2 goals each; each agent one update per env step of its own
-        sets += ["curriculum.n_teachers=4", "curriculum.goals_per_teacher=2", "curriculum.teacher_steps=5",
-                 "curriculum.teacher_updates_per_goal=5", f"curriculum.student_updates_per_episode={8 * 50}"]
-        per_episode = 8 * (5 + 50)
-    episodes = max(2, steps // per_episode)
-    config = load_config(MTASPConfig, None, ["task=fetch-reach", f"curriculum.episodes={episodes}", *sets])
-    start = time.perf_counter()
-    result = run_algorithm1(config)
-    wall = time.perf_counter() - start
-    counters = result.learner.counters
-    env_steps = sum(counters[f"{role}_env_steps"] for role in ("teacher", "student", "intern"))
-    updates = sum(v for k, v in counters.items() if k.endswith("_updates"))
-    return {"form": form, "episodes": episodes, "env_steps": env_steps, "wall_s": round(wall, 2),
-            "env_steps_per_s": round(env_steps / wall, 1),
-            "updates_per_env_step": round(updates / env_steps, 2)}
+    ``run_algorithm1`` minus its evaluations: the same calls in the same order.
+    """
+
+    def __init__(self, form: str, hidden: tuple[int, int]) -> None:
+        from mtasp.learning.loop import _Actors
+        from mtasp.tasks.catalog import make_task
+
+        sets = [f"network.hidden_sizes=[{hidden[0]},{hidden[1]}]", f"td3.batch_size={BATCH}",
+                "torch_threads=1", "curriculum.student_steps=50"]
+        if form == "td3_her":  # the no-curriculum baseline: TD3 + HER "future" on random goals
+            sets += ["curriculum.mode=none", "curriculum.goals_per_teacher=8",
+                     f"curriculum.student_updates_per_episode={8 * 50}"]
+        else:  # MT-ASP: 4 teachers, 2 goals each; each agent one update per env step of its own
+            sets += ["curriculum.n_teachers=4", "curriculum.goals_per_teacher=2",
+                     "curriculum.teacher_steps=5", "curriculum.teacher_updates_per_goal=5",
+                     f"curriculum.student_updates_per_episode={8 * 50}"]
+        self.config = load_config(MTASPConfig, None, ["task=fetch-reach", *sets])
+        c = self.config.curriculum
+        self.task = make_task("fetch-reach")
+        self.learner = MTASPLearner(self.task.spec, self.config, success_fn=self.task.is_success)
+        self.actors = _Actors(self.learner, [make_task("fetch-reach") for _ in range(c.n_teachers
+                                                                                    * c.goals_per_teacher)])
+        self.rng, self.episode = np.random.default_rng(0), 0
+        while len(self.learner.agents["student"].buffer) < BATCH:  # warm-up: the student starts updating
+            self.run()
+
+    def run(self) -> tuple[int, int]:
+        from mtasp.learning.loop import _play_episode
+
+        before = self._totals()
+        _play_episode(self.task, self.actors, self.config, self.episode, self.rng, [])
+        self.learner.update()
+        self.actors.sync()
+        self.episode += 1
+        after = self._totals()
+        return after[0] - before[0], after[1] - before[1]
+
+    def _totals(self) -> tuple[int, int]:
+        counters = self.learner.counters
+        steps = sum(counters[f"{role}_env_steps"] for role in ("teacher", "student", "intern"))
+        return steps, sum(v for k, v in counters.items() if k.endswith("_updates"))
 
 
 def loop_rates(steps: int) -> list[dict]:
-    rows = []
-    hidden = SIZES[0]
-    sb3 = sb3_loop(hidden, steps, warmup=1000)
+    """Env steps/s of the whole loops; chunks of ours and SB3's alternate, so the load hits both."""
+    rows, hidden = [], SIZES[0]
+    sb3 = Sb3Loop(hidden, warmup=1000)
     for form in ("td3_her", "mtasp"):
-        ours = our_loop(form, hidden, steps)
-        row = {"hidden": list(hidden), "ours": ours, "sb3": sb3,
-               "ratio": round(ours["env_steps_per_s"] / sb3["env_steps_per_s"], 2)}
+        ours = OurLoop(form, hidden)
+        totals = {"ours": [0, 0, 0.0], "sb3": [0, 0, 0.0]}  # env steps, updates, wall
+        while totals["ours"][0] < steps:
+            for name, run in (("ours", ours.run), ("sb3", lambda: sb3.run(400))):
+                start = time.perf_counter()
+                env_steps, updates = run()
+                totals[name][2] += time.perf_counter() - start
+                totals[name][0] += env_steps
+                totals[name][1] += updates
+        row = {"form": form, "hidden": list(hidden)}
+        for name, (env_steps, updates, wall) in totals.items():
+            row[name] = {"env_steps": env_steps, "wall_s": round(wall, 2),
+                         "env_steps_per_s": round(env_steps / wall, 1),
+                         "updates_per_env_step": round(updates / env_steps, 2)}
+        row["ratio"] = round(row["ours"]["env_steps_per_s"] / row["sb3"]["env_steps_per_s"], 2)
         rows.append(row)
-        print(f"  loop {form:8s}: ours {ours['env_steps_per_s']:6.1f} env steps/s "
-              f"({ours['updates_per_env_step']} updates/step)  sb3 {sb3['env_steps_per_s']:6.1f} = "
-              f"{row['ratio']:.2f}x", flush=True)
+        print(f"  loop {form:8s}: ours {row['ours']['env_steps_per_s']:6.1f} env steps/s "
+              f"({row['ours']['updates_per_env_step']} updates/step)  "
+              f"sb3 {row['sb3']['env_steps_per_s']:6.1f}"
+              f" = {row['ratio']:.2f}x", flush=True)
     return rows
 
 
