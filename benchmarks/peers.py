@@ -18,9 +18,9 @@ SB3 is a benchmark-only dependency (``requirements-bench.txt``; ``make bench`` i
    without its evaluations) in its TD3+HER form (the no-curriculum baseline, 8 goals of 50
    steps per episode, 400 updates) and in its MT-ASP form (4 teachers, lockstep rollouts,
    stacked updates, each agent updated once per env step of its own). An episode of ours
-   and 400 steps of SB3 alternate until ours has run ``--loop-steps``. Updates per env step
-   are reported for each (ours ends an attempt on success, so it runs a little over 1).
-   Target >= 1.5x.
+   and 400 steps of SB3 alternate until ours has run ``--loop-steps``. Ours ends an attempt
+   on success, so its student is given one update per student env step actually taken in
+   the episode. Updates per env step are reported for each. Target >= 1.5x.
 
 The machine's cores are shared: absolute figures move with the load; the ratios are the result.
 """
@@ -28,6 +28,7 @@ The machine's cores are shared: absolute figures move with the load; the ratios 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import sys
@@ -209,7 +210,13 @@ class OurLoop:
         from mtasp.learning.loop import _play_episode
 
         before = self._totals()
+        student_before = self.learner.counters["student_env_steps"]
         _play_episode(self.task, self.actors, self.config, self.episode, self.rng, [])
+        # One student update per student env step taken (attempts end early on success, so
+        # the step count varies); the teachers' count is fixed at one per teacher step.
+        taken = self.learner.counters["student_env_steps"] - student_before
+        curriculum = dataclasses.replace(self.config.curriculum, student_updates_per_episode=taken)
+        self.learner.config = dataclasses.replace(self.config, curriculum=curriculum)
         self.learner.update()
         self.actors.sync()
         self.episode += 1
