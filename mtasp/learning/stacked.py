@@ -153,6 +153,27 @@ class StackedAdam:
     @torch.no_grad()
     def step(self, grads: list[torch.Tensor]) -> None:
         self.steps += 1
+        if bool((self.steps == self.steps[0]).all()):
+            self._step_together(grads)
+        else:
+            self._step_apart(grads)
+
+    def _step_together(self, grads: list[torch.Tensor]) -> None:
+        """Every agent at the same step count (the teachers always are): scalar corrections, foreach ops."""
+        step = float(self.steps[0])
+        params = [self.stack[name] for name in self.names]
+        moments = [self.exp_avg[name] for name in self.names]
+        squares = [self.exp_avg_sq[name] for name in self.names]
+        torch._foreach_lerp_(moments, grads, 1 - self.beta1)
+        torch._foreach_mul_(squares, self.beta2)
+        torch._foreach_addcmul_(squares, grads, grads, 1 - self.beta2)
+        denom = torch._foreach_sqrt(squares)
+        torch._foreach_div_(denom, (1 - self.beta2 ** step) ** 0.5)
+        torch._foreach_add_(denom, self.eps)
+        torch._foreach_addcdiv_(params, moments, denom, -self.lr / (1 - self.beta1 ** step))
+
+    def _step_apart(self, grads: list[torch.Tensor]) -> None:
+        """Agents at different step counts (an intern that started later): per-agent corrections."""
         step_size = (self.lr / (1 - self.beta1 ** self.steps)).to(torch.float32)
         bias2_sqrt = ((1 - self.beta2 ** self.steps) ** 0.5).to(torch.float32)
         for name, grad in zip(self.names, grads, strict=True):

@@ -21,6 +21,7 @@ import torch
 from mtasp.learning.learner import MTASPLearner, stack_groups
 from mtasp.learning.loop import collect_rollout
 from mtasp.learning.policy import Policy
+from mtasp.learning.stacked import StackedAdam, stack_modules
 from tests.learning.conftest import tiny_config
 from tests.learning.toy import ToyTask
 
@@ -100,3 +101,29 @@ def test_agents_stack_by_architecture_update_count_and_policy_delay_phase() -> N
     assert stack_groups(learner.agents, plan) == [teachers, ["student", "intern"]]
     learner.agents["intern"].td3.updates = 1  # one critic step ahead: its actor step falls elsewhere
     assert stack_groups(learner.agents, plan) == [teachers, ["student"], ["intern"]]
+
+
+@pytest.mark.parametrize("head_start", [0, 3])
+def test_stacked_adam_is_each_agents_own_adam(head_start: int) -> None:
+    """Equal step counts (the foreach path) and unequal ones (per-agent bias corrections)."""
+    torch.manual_seed(0)
+    modules = [torch.nn.Linear(5, 3), torch.nn.Linear(5, 3)]
+    optimizers = [torch.optim.Adam(m.parameters(), lr=1e-2) for m in modules]
+    x = torch.randn(8, 5)
+    for _ in range(head_start):  # the first agent has stepped before: its bias corrections differ
+        modules[0](x).pow(2).sum().backward()
+        optimizers[0].step()
+        optimizers[0].zero_grad()
+    stack, names = stack_modules(modules, trainable=True)
+    adam = StackedAdam(stack, names, optimizers, modules)
+    for _ in range(4):
+        out = torch.baddbmm(stack["bias"].unsqueeze(1), x.expand(2, 8, 5), stack["weight"].transpose(1, 2))
+        adam.step(list(torch.autograd.grad(out.pow(2).sum(), [stack[n] for n in names])))
+        for module, optimizer in zip(modules, optimizers, strict=True):
+            optimizer.zero_grad()
+            module(x).pow(2).sum().backward()
+            optimizer.step()
+    for i, module in enumerate(modules):
+        for name, value in module.named_parameters():
+            torch.testing.assert_close(stack[name][i].detach(), value.detach(), rtol=RTOL, atol=ATOL)
+    assert adam.steps.tolist() == [4 + head_start, 4]
