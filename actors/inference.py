@@ -102,7 +102,7 @@ class InferenceBatcher:
     async def _answer(self, batch: _Batch) -> None:
         try:
             actions = await self.offload(batch.policy.act_batch, batch.observations, batch.sigmas, batch.rngs)
-        except Exception as error:  # every waiting session sees the failure, none hangs
+        except Exception as error:  # noqa: BLE001 - whatever failed, every waiting session sees it, none hangs
             for future in batch.futures:
                 if not future.done():
                     future.set_exception(error)

@@ -42,9 +42,9 @@ from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mtasp.config import MTASPConfig, load_config  # noqa: E402
-from mtasp.learning.learner import MTASPLearner  # noqa: E402
-from mtasp.tasks import task_spec  # noqa: E402
+from mtasp.config import MTASPConfig, load_config
+from mtasp.learning.learner import MTASPLearner
+from mtasp.tasks import task_spec
 
 BATCH = 256
 SIZES = ((64, 64), (256, 256))

@@ -179,13 +179,21 @@ class MTASPLearner:
         return {name: count for name, count in plan.items()
                 if count and len(self.agents[name].buffer) >= size}
 
+    def _planned_minibatch(self, agent: Agent) -> TensorBatch:
+        """The next minibatch of an agent :meth:`_update_plan` found ready (so there is one)."""
+        batch = self.minibatch(agent)
+        if batch is None:
+            raise RuntimeError(f"{agent.name}'s buffer emptied during its updates")
+        return batch
+
     def _bc_weight(self, agent: Agent) -> float:
         return self.config.curriculum.bc_weight if agent.role == "student" else 0.0
 
     def _agent_updates(self, name: str, count: int) -> dict[str, list[float]]:
         agent, totals = self.agents[name], defaultdict(list)
         for _ in range(count):
-            for key, value in agent.td3.update(self.minibatch(agent), self._bc_weight(agent)).items():
+            metrics = agent.td3.update(self._planned_minibatch(agent), self._bc_weight(agent))
+            for key, value in metrics.items():
                 totals[key].append(value)
         return totals
 
@@ -195,7 +203,7 @@ class MTASPLearner:
         bc_weights = [self._bc_weight(agent) for agent in agents]
         totals: dict[str, dict[str, list[float]]] = {name: defaultdict(list) for name in names}
         for _ in range(count):
-            results = stacked.update([self.minibatch(agent) for agent in agents], bc_weights)
+            results = stacked.update([self._planned_minibatch(agent) for agent in agents], bc_weights)
             for name, result in zip(names, results, strict=True):
                 for key, value in result.items():
                     totals[name][key].append(value)

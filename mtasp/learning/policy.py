@@ -49,16 +49,22 @@ def batch_inputs(spec: TaskSpec, role: str, observations: list[TaskObservation],
                  block: int) -> tuple[torch.Tensor, torch.Tensor | None]:
     """:func:`observation_inputs` of several observations at once, one row each."""
     goal_conditioned = is_goal_conditioned(role)
-    if goal_conditioned and any(o.desired_goal is None for o in observations):
+    goals = [o.desired_goal for o in observations]
+    present = [g for g in goals if g is not None]
+    if goal_conditioned and len(present) != len(goals):
         raise ValueError(f"the {role} needs observations with a desired goal")
-    vectors = [np.concatenate([o.vector, o.desired_goal]) if goal_conditioned else o.vector
-               for o in observations]
+    vectors = [np.concatenate([o.vector, g]) if goal_conditioned else o.vector
+               for o, g in zip(observations, goals, strict=True)]
     vector = torch.from_numpy(np.stack(vectors).astype(np.float32))
     if spec.occupancy_map is None:
         return vector, None
-    goals = np.stack([o.desired_goal for o in observations]) if goal_conditioned else None
-    car_obstacles = np.stack([np.asarray(o.occupancy_map[:2], dtype=np.uint8) for o in observations])
-    return vector, torch.from_numpy(network_maps(spec, block, car_obstacles, goals)).to(torch.float32)
+    maps = [o.occupancy_map for o in observations]
+    car_obstacles = [np.asarray(m[:2], dtype=np.uint8) for m in maps if m is not None]
+    if len(car_obstacles) != len(maps):
+        raise ValueError(f"task '{spec.name}' has maps but an observation has none")
+    goal_rows = np.stack(present) if goal_conditioned else None
+    pooled = network_maps(spec, block, np.stack(car_obstacles), goal_rows)
+    return vector, torch.from_numpy(pooled).to(torch.float32)
 
 
 def explore(actions: np.ndarray, sigmas: float | list[float], rngs: list[np.random.Generator],

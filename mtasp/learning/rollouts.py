@@ -158,17 +158,26 @@ class StackedPolicies:
         which_arr = np.asarray(which)
         slots = [np.flatnonzero(which_arr == k) for k in range(len(self.policies))]
         rows = max(len(s) for s in slots)
-        vectors = vector.new_zeros((len(self.policies), rows, *vector.shape[1:]))
-        stacked_maps = None if maps is None else maps.new_zeros((len(self.policies), rows, *maps.shape[1:]))
-        for k, slot in enumerate(slots):
-            vectors[k, :len(slot)] = vector[slot]
-            if maps is not None:
-                stacked_maps[k, :len(slot)] = maps[slot]
-        out = policy_forward(self.template, self.stack, vectors, stacked_maps).numpy()
+        out = policy_forward(self.template, self.stack, _by_policy(vector, slots, rows),
+                             None if maps is None else _by_policy(maps, slots, rows)).numpy()
         actions = np.empty((len(observations), out.shape[-1]), out.dtype)
         for k, slot in enumerate(slots):
             actions[slot] = out[k, :len(slot)]
         return explore(actions, explore_sigma, rngs, first.scaler)
+
+
+def _by_policy(rows: torch.Tensor, slots: list[np.ndarray], length: int) -> torch.Tensor:
+    """``rows`` regrouped ``[N, length, ...]``: policy k's rows first, zeros after."""
+    out = rows.new_zeros((len(slots), length, *rows.shape[1:]))
+    for k, slot in enumerate(slots):
+        out[k, :len(slot)] = rows[slot]
+    return out
+
+
+def _teacher_of(lane: Lane) -> str:
+    if lane.teacher is None:
+        raise ValueError("a lane without a teacher cannot be in a teacher phase")
+    return lane.teacher
 
 
 @dataclass
@@ -193,9 +202,12 @@ def play_lockstep(lanes: list[Lane], policies: dict[str, Policy], teachers: Stac
             observations = [lane.player.tick.observation for lane in group]
             rngs = [lane.rng for lane in group]
             if role == "teacher":
-                which = [teacher_names.index(lane.teacher) for lane in group]
-                actions = teachers.act(observations, which, explore_sigma, rngs)
-                versions = [policies[lane.teacher].version for lane in group]
+                names = [_teacher_of(lane) for lane in group]
+                if teachers is None:
+                    raise ValueError("lanes in a teacher phase need the stacked teachers")
+                actions = teachers.act(observations, [teacher_names.index(n) for n in names], explore_sigma,
+                                       rngs)
+                versions = [policies[name].version for name in names]
             else:
                 actions = policies[role].act_batch(observations, explore_sigma, rngs)
                 versions = [policies[role].version] * len(group)

@@ -22,11 +22,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+from torch.nn.functional import conv2d, pad
 
 from mtasp.learning.networks import CriticNet, ObservationEncoder, PolicyNet, RunningNormalizer
-from mtasp.learning.td3 import TD3, TensorBatch
+from mtasp.learning.td3 import TD3, BehaviourCloning, TensorBatch
 
 Stack = dict[str, torch.Tensor]
 """One network's parameters and buffers, each with a leading agent axis: name -> [N, ...]."""
@@ -41,7 +41,7 @@ def _linear(stack: Stack, name: str, x: torch.Tensor) -> torch.Tensor:
 
 def _conv(layer: nn.Conv2d, stack: Stack, name: str, x: torch.Tensor) -> torch.Tensor:
     def one(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-        return F.conv2d(x, weight, bias, layer.stride, layer.padding)
+        return conv2d(x, weight, bias, layer.stride, layer.padding)
 
     return torch.func.vmap(one)(x, stack[f"{name}.weight"], stack[f"{name}.bias"])
 
@@ -79,6 +79,8 @@ def _encode(encoder: ObservationEncoder, stack: Stack, vector: torch.Tensor,
     features = _normalize(encoder.normalizer, stack, "encoder.normalizer", vector)
     if encoder.map_encoder is None:
         return features
+    if maps is None:
+        raise ValueError("this network encodes maps, but the batch has none")
     convs = _sequential(encoder.map_encoder.convs, stack, "encoder.map_encoder.convs", maps)
     head = _sequential(encoder.map_encoder.head, stack, "encoder.map_encoder.head", convs)
     return torch.cat([features, head], dim=2)
@@ -92,11 +94,18 @@ def policy_forward(template: PolicyNet, stack: Stack, vector: torch.Tensor,
 
 
 def critic_forward(template: CriticNet, stack: Stack, vector: torch.Tensor, maps: torch.Tensor | None,
-                   action: torch.Tensor, twin: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """:meth:`CriticNet.forward` for N agents: each Q ``[N, B]`` (Q2 None without ``twin``)."""
+                   action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:meth:`CriticNet.forward` for N agents: each Q ``[N, B]``."""
     x = torch.cat([_encode(template.encoder, stack, vector, maps), action], dim=2)
     q1 = _sequential(template.q1, stack, "q1", x).squeeze(2)
-    return q1, (_sequential(template.q2, stack, "q2", x).squeeze(2) if twin else None)
+    return q1, _sequential(template.q2, stack, "q2", x).squeeze(2)
+
+
+def critic_q1_forward(template: CriticNet, stack: Stack, vector: torch.Tensor, maps: torch.Tensor | None,
+                      action: torch.Tensor) -> torch.Tensor:
+    """:meth:`CriticNet.q1_only` for N agents: ``[N, B]`` (the actor loss needs no Q2)."""
+    x = torch.cat([_encode(template.encoder, stack, vector, maps), action], dim=2)
+    return _sequential(template.q1, stack, "q1", x).squeeze(2)
 
 
 def stack_modules(modules: list[nn.Module], trainable: bool) -> tuple[Stack, list[str]]:
@@ -211,16 +220,23 @@ class StackedBatch:
     terminated: torch.Tensor
     rows: torch.Tensor          # [N, B]: 1.0 for a real row, 0.0 for padding
     sizes: list[int]
-    bc_vector: torch.Tensor | None = None
-    bc_maps: torch.Tensor | None = None
-    bc_target: torch.Tensor | None = None
-    bc_mask: torch.Tensor | None = None     # [N, B_bc]: the BC rows of each agent (0 elsewhere)
+    bc: StackedCloning | None = None
+
+
+@dataclass
+class StackedCloning:
+    """The BC term's inputs of N agents ``[N, B_bc, ...]``; ``mask`` is 0 on padding and where no BC is."""
+
+    vector: torch.Tensor
+    maps: torch.Tensor | None
+    target: torch.Tensor
+    mask: torch.Tensor
 
 
 def _pad_stack(tensors: list[torch.Tensor], rows: int) -> torch.Tensor:
     if all(len(t) == rows for t in tensors):
         return torch.stack(tensors)
-    return torch.stack([F.pad(t, (0, 0) * (t.dim() - 1) + (0, rows - len(t))) for t in tensors])
+    return torch.stack([pad(t, (0, 0) * (t.dim() - 1) + (0, rows - len(t))) for t in tensors])
 
 
 def stack_batches(batches: list[TensorBatch], bc_weights: list[float]) -> StackedBatch:
@@ -228,37 +244,40 @@ def stack_batches(batches: list[TensorBatch], bc_weights: list[float]) -> Stacke
     sizes = [len(b.action) for b in batches]
     rows = max(sizes)
 
-    def field(name: str) -> torch.Tensor | None:
+    def field(name: str) -> torch.Tensor:
+        return _pad_stack([getattr(b, name) for b in batches], rows)
+
+    def maps(name: str) -> torch.Tensor | None:
         values = [getattr(b, name) for b in batches]
-        return None if values[0] is None else _pad_stack(values, rows)
+        if all(v is None for v in values):
+            return None
+        if any(v is None for v in values):
+            raise ValueError(f"stacked batches must all carry {name}, or none")
+        return _pad_stack(values, rows)
 
-    mask = _pad_stack([torch.ones(n, dtype=batches[0].reward.dtype) for n in sizes], rows)
-    stacked = StackedBatch(field("vector"), field("maps"), field("action"), field("reward"),
-                           field("next_vector"), field("next_maps"),
-                           field("terminated").to(batches[0].reward.dtype), mask, sizes)
-    with_bc = [w > 0.0 and b.bc_target is not None for b, w in zip(batches, bc_weights, strict=True)]
-    if any(with_bc):
-        _stack_bc(stacked, batches, with_bc)
-    return stacked
+    dtype = batches[0].reward.dtype
+    mask = _pad_stack([torch.ones(n, dtype=dtype) for n in sizes], rows)
+    cloning = [b.behaviour_cloning() if w > 0.0 else None
+               for b, w in zip(batches, bc_weights, strict=True)]
+    return StackedBatch(field("vector"), maps("maps"), field("action"), field("reward"),
+                        field("next_vector"), maps("next_maps"), field("terminated").to(dtype), mask, sizes,
+                        _stack_bc(cloning) if any(c is not None for c in cloning) else None)
 
 
-def _stack_bc(stacked: StackedBatch, batches: list[TensorBatch], with_bc: list[bool]) -> None:
+def _stack_bc(cloning: list[BehaviourCloning | None]) -> StackedCloning:
     """The BC inputs of the agents that have them; the others get rows of zeros, masked out."""
-    donor = next(b for b, on in zip(batches, with_bc, strict=True) if on)
-    rows = max(len(b.bc_target) for b, on in zip(batches, with_bc, strict=True) if on)
+    present = [c for c in cloning if c is not None]
+    rows = max(len(target) for _, _, target, _ in present)
+    vector, maps, target, mask = present[0]
 
-    def pick(batch: TensorBatch, on: bool, name: str) -> torch.Tensor:
-        value = getattr(batch if on else donor, name)
-        return value if on else torch.zeros_like(value[:0])
+    def stacked(values: list[torch.Tensor | None], like: torch.Tensor) -> torch.Tensor:
+        return _pad_stack([v if v is not None else torch.zeros_like(like[:0]) for v in values], rows)
 
-    def stacked_field(name: str) -> torch.Tensor:
-        return _pad_stack([pick(b, on, name) for b, on in zip(batches, with_bc, strict=True)], rows)
-
-    stacked.bc_mask = stacked_field("bc_mask")
-    stacked.bc_vector = stacked_field("bc_vector")
-    stacked.bc_target = stacked_field("bc_target")
-    if donor.bc_maps is not None:
-        stacked.bc_maps = stacked_field("bc_maps")
+    return StackedCloning(
+        vector=stacked([c[0] if c else None for c in cloning], vector),
+        maps=None if maps is None else stacked([c[1] if c else None for c in cloning], maps),
+        target=stacked([c[2] if c else None for c in cloning], target),
+        mask=stacked([c[3] if c else None for c in cloning], mask))
 
 
 def _row_mean(values: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
@@ -324,15 +343,16 @@ class StackedTD3:
         actions = policy_forward(self.policy_template, self.policy, batch.vector, batch.maps)
         # Gradients through the critic, not for its weights (as TD3._actor_step).
         frozen = {name: value.detach() for name, value in self.critic.items()}
-        q1, _ = critic_forward(self.critic_template, frozen, batch.vector, batch.maps, actions, twin=False)
+        q1 = critic_q1_forward(self.critic_template, frozen, batch.vector, batch.maps, actions)
         actor_q = _row_mean(q1, batch.rows)
         penalty = _row_mean((actions ** 2).mean(2), batch.rows)
         losses = -actor_q + self.config.action_l2 * penalty
         bc = None
-        if batch.bc_target is not None:
-            predicted = policy_forward(self.policy_template, self.policy, batch.bc_vector, batch.bc_maps)
-            squared = ((predicted - batch.bc_target) ** 2).sum(2)
-            bc = (squared * batch.bc_mask).sum(1) / batch.bc_mask.sum(1).clamp(min=1.0)
+        if batch.bc is not None:
+            cloning = batch.bc
+            predicted = policy_forward(self.policy_template, self.policy, cloning.vector, cloning.maps)
+            squared = ((predicted - cloning.target) ** 2).sum(2)
+            bc = (squared * cloning.mask).sum(1) / cloning.mask.sum(1).clamp(min=1.0)
             losses = losses + bc_weights * bc
         grads = torch.autograd.grad(losses.sum(), [self.policy[n] for n in self.policy_names])
         self.policy_adam.step(list(grads))

@@ -10,6 +10,7 @@ on every update, an actor step and the soft target updates every ``policy_delay`
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
@@ -96,7 +97,11 @@ def policy_device_supports_fused(network: nn.Module) -> bool:
     return next(network.parameters()).device.type in ("cpu", "cuda")
 
 
-def _step(optimizer: torch.optim.Optimizer, params: list[nn.Parameter], loss: torch.Tensor) -> None:
+def _tensors(values: Iterable[torch.Tensor]) -> list[torch.Tensor]:
+    return list(values)
+
+
+def _step(optimizer: torch.optim.Optimizer, params: list[torch.Tensor], loss: torch.Tensor) -> None:
     """One optimiser step on ``loss``'s gradients for ``params`` alone (no ``zero_grad`` walk)."""
     grads = torch.autograd.grad(loss, params)
     for param, grad in zip(params, grads, strict=True):
@@ -120,9 +125,11 @@ class TD3:
         self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, fused=fused)
         self.generator = generator
         # Parameter lists walked once here, not on every update.
-        self._pairs = [(list(t.parameters()), list(o.parameters()), list(t.buffers()), list(o.buffers()))
+        self._pairs = [(_tensors(t.parameters()), _tensors(o.parameters()), _tensors(t.buffers()),
+                        _tensors(o.buffers()))
                        for t, o in ((self.policy_target, policy), (self.critic_target, critic))]
-        self._policy_params, self._critic_params = list(policy.parameters()), list(critic.parameters())
+        self._policy_params = _tensors(policy.parameters())
+        self._critic_params = _tensors(critic.parameters())
         self.updates = 0          # critic updates so far
         self.actor_updates = 0
 
