@@ -17,7 +17,8 @@ Lockstep against sequential, in process (``lockstep_rollouts`` and ``stack_updat
 against both off: the loop as it was), on FetchReach and on driving block, in the same
 run: (1) acting alone, env steps/s of an episode's rollouts (untrained policies; episodes
 of the two alternate, so load from other processes falls on both alike); (2) the whole
-loop (rollouts, updates, evaluations), env steps/s over ``run_algorithm1``'s wall time.
+loop (rollouts, updates, evaluations, and building one simulator per lockstep rollout),
+env steps/s over ``run_algorithm1``'s wall time, 10 FetchReach / 3 driving episodes.
 Target: lockstep >= 3x sequential.
 """
 
@@ -97,8 +98,9 @@ def whole_loop_rates(preset: str, episodes: int) -> dict:
 def lockstep_section(episodes: int) -> dict:
     print("lockstep vs sequential, in process (one thread):", flush=True)
     out = {}
-    for preset in ("fetch-reach-quick", "driving-block"):
-        acting, whole = acting_rates(preset, episodes), whole_loop_rates(preset, max(2, episodes // 2))
+    # Whole runs long enough that building the lockstep simulators (once per run) is amortised.
+    for preset, loop_episodes in (("fetch-reach-quick", 10), ("driving-block", 3)):
+        acting, whole = acting_rates(preset, episodes), whole_loop_rates(preset, loop_episodes)
         out[preset] = {"acting": acting, "whole_loop": whole}
         rates = acting["env_steps_per_s"]
         print(f"  {preset:18s} acting: sequential {rates['sequential']:6.0f}  "
