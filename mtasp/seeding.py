@@ -19,8 +19,9 @@ evaluation         4     the evaluation turns' seeds: the same set every round, 
                          from every training stream (``curriculum.eval_seed`` replaces it
                          with a namespace of its own: ``mtasp.trial.plan``)
 learner            5     the learner: network init, replay sampling, hindsight goals
-in-process-play    6     ``mtasp local``'s exploration noise (its turns use train-trials,
-                         so the in-process and the distributed run play the same s0s)
+in-process-play    6     ``mtasp local``'s exploration noise, one stream per rollout (episode,
+                         trial; its turns use train-trials, so the in-process and the
+                         distributed run play the same s0s)
 =================  ====  ===========================================================
 
 Turn-level streams (``seed`` is one turn's seed, :class:`~mtasp.trial.turn.TurnConfig.seed`):

@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TypeVar
 
@@ -37,18 +37,24 @@ import numpy as np
 
 from mtasp.config.algorithm import CurriculumConfig, MTASPConfig
 from mtasp.learning.learner import MTASPLearner, teacher_name
-from mtasp.learning.maps import pack_map
 from mtasp.learning.policy import Actor, Policy
-from mtasp.learning.rewards import RewardTable
+from mtasp.learning.rollouts import (
+    Lane,
+    StackedPolicies,
+    TurnPlayer,
+    play_lockstep,
+    to_rollout,
+    training_turn,
+)
 from mtasp.roles import learners as learner_roles
 from mtasp.run.goal_dataset import GoalRecord
 from mtasp.run.local import LocalRunFolder, LoopState
 from mtasp.run.metrics import budget_axes
 from mtasp.seeding import derive_seed, generator
-from mtasp.tasks.base import GoalTask, StartState, TaskObservation
+from mtasp.tasks.base import GoalTask, StartState
 from mtasp.trial.plan import evaluation_seeds
 from mtasp.trial.rollout import Phase, Rollout
-from mtasp.trial.turn import Role, TurnConfig, TurnMachine, TurnOutcome
+from mtasp.trial.turn import Role, TurnConfig, TurnOutcome
 
 BASELINES = ("mtasp", "single_teacher", "no_curriculum")
 ConfigT = TypeVar("ConfigT", bound=MTASPConfig)  # an MTASPConfig or a RunConfig: a baseline keeps the type
@@ -57,60 +63,14 @@ ConfigT = TypeVar("ConfigT", bound=MTASPConfig)  # an MTASPConfig or a RunConfig
 # --------------------------------------------------------------------------- actor side
 
 
-@dataclass
-class _PhaseRecorder:
-    """Observations and actions of one phase, as they happen."""
-
-    observations: list[TaskObservation] = field(default_factory=list)
-    actions: list[np.ndarray] = field(default_factory=list)
-    versions: list[int] = field(default_factory=list)
-
-    def build(self, desired_goal: np.ndarray | None, terminated: bool, truncated: bool) -> Phase:
-        obs = self.observations
-        return Phase(
-            vectors=np.stack([o.vector for o in obs]).astype(np.float32),
-            achieved_goals=np.stack([o.achieved_goal for o in obs]).astype(np.float32),
-            actions=np.stack(self.actions).astype(np.float32), maps=_packed_maps(obs),
-            desired_goal=None if desired_goal is None else np.asarray(desired_goal, np.float32).copy(),
-            terminated=terminated, truncated=truncated,
-            policy_versions=np.asarray(self.versions, dtype=np.int64))
-
-
-def _packed_maps(observations: list[TaskObservation]) -> np.ndarray | None:
-    """The phase's car and obstacle channels, packed; None for a vector task."""
-    maps = [o.occupancy_map for o in observations]
-    if maps[0] is None:
-        return None
-    present = [m[:2] for m in maps if m is not None]
-    if len(present) != len(maps):
-        raise ValueError("a phase's observations must all carry an occupancy map, or none")
-    return pack_map(np.stack(present))
-
-
 def run_turn(task: GoalTask, turn: TurnConfig, policies: Mapping[str, Actor], explore_sigma: float,
              rng: np.random.Generator) -> tuple[TurnOutcome, dict[Role, Phase]]:
     """Play one turn with ``policies`` (role -> Policy); the outcome and each role's phase."""
-    machine = TurnMachine(task, turn)
-    tick = machine.start()
-    recorders: dict[Role, _PhaseRecorder] = {}
-    phases: dict[Role, Phase] = {}
-    while tick.role is not None:
-        role = tick.role
-        if role not in recorders:  # the first tick of its phase
-            recorders[role] = _PhaseRecorder([tick.observation])
-        policy = policies[role]
-        action = policy.act(tick.observation, explore_sigma, rng)
-        recorders[role].actions.append(action)
-        recorders[role].versions.append(policy.version)
-        tick = machine.step(action)
-        if tick.ended is not None:
-            ended = tick.ended
-            recorders[ended.role].observations.append(ended.observation)
-            goal = None if ended.role == "teacher" else machine.outcome.goal
-            phases[ended.role] = recorders[ended.role].build(goal, ended.terminated, ended.truncated)
-        else:
-            recorders[role].observations.append(tick.observation)
-    return machine.outcome, phases
+    player = TurnPlayer(task, turn)
+    while not player.done:
+        policy = policies[player.role]
+        player.advance(policy.act(player.tick.observation, explore_sigma, rng), policy.version)
+    return player.outcome, player.phases
 
 
 def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_policy: Policy,
@@ -124,39 +84,34 @@ def collect_rollout(task: GoalTask, teacher_policy: Policy | None, student_polic
     learners: tuple[Role, ...] = learner_roles(with_intern=intern_policy is not None)
     if intern_policy is not None:
         policies["intern"] = intern_policy
-    steps = curriculum.teacher_steps, curriculum.student_steps
-    rewards = RewardTable.from_config(curriculum, task.spec)
     if teacher_policy is not None:
         policies["teacher"] = teacher_policy
-        turn = TurnConfig("train", seed, *steps, learners=learners, rewards=rewards,
-                          teacher_index=teacher_index)
-    else:
-        # A random goal from the turn's own goal stream, as in an evaluation turn: independent of
-        # s0 and of the exploration noise.
-        start, goal = given if given is not None else (task.reset(seed),
-                                                      task.sample_random_goal(generator(seed, "goal")))
-        turn = TurnConfig("offline", seed, *steps, learners=learners, rewards=rewards,
-                          given_start_state=start, given_goal=goal)
-        teacher_index = -1
+    turn, teacher_index = training_turn(task, teacher_policy is not None, learners, curriculum, seed,
+                                        teacher_index, given)
     outcome, phases = run_turn(task, turn, policies, explore_sigma, rng)
-    return Rollout(
-        episode=episode, teacher_index=teacher_index, start_state=outcome.start_state,
-        goal=outcome.require_goal(),
-        goal_valid=outcome.goal_valid, invalid_reason=outcome.invalid_reason,
-        teacher=phases.get("teacher"), student=phases.get("student"), intern=phases.get("intern"),
-        student_success=outcome.success.get("student", False),
-        intern_success=outcome.success.get("intern", False))
+    return to_rollout(outcome, phases, teacher_index, episode)
 
 
-def evaluate(task: GoalTask, policy: Actor, episodes: int, steps: int, seeds: np.ndarray) -> float:
-    """Success rate of ``policy`` (no exploration) on random goals: successes / ``episodes``."""
-    successes = 0
+def evaluate(task: GoalTask, policy: Actor, episodes: int, steps: int, seeds: np.ndarray,
+             lanes: list[GoalTask] | None = None) -> float:
+    """Success rate of ``policy`` (no exploration) on random goals: successes / ``episodes``.
+
+    With ``lanes`` (simulators) and a batching ``Policy``, the episodes are played in
+    lockstep, ``len(lanes)`` at a time.
+    """
     role = "student"
-    for seed in seeds[:episodes]:
-        turn = TurnConfig("eval", int(seed), teacher_steps=1, student_steps=steps)
-        outcome, _ = run_turn(task, turn, {role: policy}, 0.0, generator(int(seed), "actions"))
-        successes += int(outcome.success.get(role, False))
-    return successes / episodes
+    turns = [TurnConfig("eval", int(seed), teacher_steps=1, student_steps=steps) for seed in seeds[:episodes]]
+    if lanes and isinstance(policy, Policy):
+        outcomes = []
+        for first in range(0, len(turns), len(lanes)):
+            batch = [Lane(TurnPlayer(lane, turn), generator(turn.seed, "actions"), -1, None)
+                     for lane, turn in zip(lanes, turns[first:first + len(lanes)], strict=False)]
+            play_lockstep(batch, {role: policy}, None, [], 0.0)
+            outcomes += [lane.player.outcome for lane in batch]
+    else:
+        outcomes = [run_turn(task, turn, {role: policy}, 0.0, generator(turn.seed, "actions"))[0]
+                    for turn in turns]
+    return sum(int(outcome.success.get(role, False)) for outcome in outcomes) / episodes
 
 
 # --------------------------------------------------------------------------- the loop
@@ -189,13 +144,22 @@ class RunResult:
 
 
 class _Actors:
-    """The in-process actors: one Policy per agent, refreshed from the learner's bytes."""
+    """The in-process actors: one Policy per agent, refreshed from the learner's bytes.
 
-    def __init__(self, learner: MTASPLearner) -> None:
+    ``lane_tasks``, one simulator per rollout of an episode, are set for lockstep rollouts.
+    """
+
+    def __init__(self, learner: MTASPLearner, lane_tasks: list[GoalTask] | None = None) -> None:
         self.learner = learner
+        self.lane_tasks = lane_tasks or []
         self.policies = {name: Policy(learner.spec, agent.role, learner.config.network)
                          for name, agent in learner.agents.items()}
         self.sync()
+
+    def close(self) -> None:
+        """Close the lockstep simulators (the run's own task is its caller's)."""
+        for task in self.lane_tasks:
+            task.close()
 
     def sync(self) -> None:
         for name, policy in self.policies.items():
@@ -206,26 +170,58 @@ class _Actors:
 def _play_episode(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int,
                   rng: np.random.Generator, goals: list[np.ndarray],
                   recorded_goals: list[list[GoalRecord]] | None = None) -> list[Rollout]:
-    """The episode's rollouts, observed by the learner; ``recorded_goals``: an offline run's episodes."""
+    """The episode's rollouts, observed by the learner; ``recorded_goals``: an offline run's episodes.
+
+    One after another, or in lockstep (:func:`_play_lockstep`) when the actors have a
+    simulator per rollout. Either way rollout i's seed is the distributed plan's
+    (``mtasp.trial.plan``: both paths play the same start states) and its exploration noise
+    its own ``in-process-play`` stream (episode, i), so it does not depend on the others.
+    ``rng`` (the run's ``in-process-play`` generator, saved with a checkpoint) is not drawn from.
+    """
     c, p = config.curriculum, actors.policies
     recorded = recorded_goals[episode] if recorded_goals is not None else None
-    rollouts = []
-    for i in range(len(recorded) if recorded is not None else c.n_teachers * c.goals_per_teacher):
-        k = i // c.goals_per_teacher
-        teacher = p[teacher_name(k)] if c.mode == "teachers" else None
-        turn = (recorded[i].start_state, recorded[i].goal) if recorded is not None else None
-        # The distributed plan's seeds (mtasp.trial.plan.training_trials / offline replay_trials):
-        # both paths play the same start states.
-        stream = "offline-trials" if recorded is not None else "train-trials"
-        seed = derive_seed(config.seed, stream, episode, i)
-        rollout = collect_rollout(task, teacher, p["student"], c, seed=seed, rng=rng,
-                                  explore_sigma=config.td3.exploration_sigma, intern_policy=p.get("intern"),
-                                  teacher_index=k, episode=episode, given=turn)
+    count = len(recorded) if recorded is not None else c.n_teachers * c.goals_per_teacher
+    stream = "offline-trials" if recorded is not None else "train-trials"
+    seeds = [derive_seed(config.seed, stream, episode, i) for i in range(count)]
+    noises = [generator(config.seed, "in-process-play", episode, i) for i in range(count)]
+    turns: list[tuple[StartState, np.ndarray] | None] = (
+        [(r.start_state, r.goal) for r in recorded] if recorded is not None else [None] * count)
+    if actors.lane_tasks and len(actors.lane_tasks) >= count:
+        rollouts = _play_lockstep(actors, config, episode, seeds, turns, noises)
+    else:
+        rollouts = []
+        for i, (seed, turn, noise) in enumerate(zip(seeds, turns, noises, strict=True)):
+            k = i // c.goals_per_teacher
+            teacher = p[teacher_name(k)] if c.mode == "teachers" else None
+            rollouts.append(collect_rollout(task, teacher, p["student"], c, seed=seed, rng=noise,
+                                            explore_sigma=config.td3.exploration_sigma,
+                                            intern_policy=p.get("intern"), teacher_index=k, episode=episode,
+                                            given=turn))
+    for rollout in rollouts:
         actors.learner.observe(rollout)
-        rollouts.append(rollout)
         if rollout.goal_valid:
             goals.append(rollout.goal)
     return rollouts
+
+
+def _play_lockstep(actors: _Actors, config: MTASPConfig, episode: int, seeds: list[int],
+                   turns: list[tuple[StartState, np.ndarray] | None],
+                   noises: list[np.random.Generator]) -> list[Rollout]:
+    """The episode's rollouts stepped together, each on its own simulator (``mtasp.learning.rollouts``)."""
+    c, p = config.curriculum, actors.policies
+    learners: tuple[Role, ...] = learner_roles(with_intern="intern" in p)
+    with_teacher = c.mode == "teachers"
+    lanes = []
+    for i, (seed, task, given, noise) in enumerate(zip(seeds, actors.lane_tasks, turns, noises,
+                                                       strict=False)):
+        k = i // c.goals_per_teacher
+        turn, index = training_turn(task, with_teacher, learners, c, seed, k, given)
+        lanes.append(Lane(TurnPlayer(task, turn), noise, index, teacher_name(k) if with_teacher else None))
+    names = [teacher_name(k) for k in range(c.n_teachers)] if with_teacher else []
+    teachers = StackedPolicies([p[name] for name in names]) if names else None
+    play_lockstep(lanes, p, teachers, names, config.td3.exploration_sigma)
+    return [to_rollout(lane.player.outcome, lane.player.phases, lane.teacher_index, episode)
+            for lane in lanes]
 
 
 def _evaluation_row(task: GoalTask, actors: _Actors, config: MTASPConfig, episode: int, start: float,
@@ -233,27 +229,29 @@ def _evaluation_row(task: GoalTask, actors: _Actors, config: MTASPConfig, episod
     c, counters = config.curriculum, actors.learner.counters
     row = {"episode": episode, **budget_axes(counters), "wall_s": time.perf_counter() - start,
            "success_rate": evaluate(task, actors.policies["student"], c.eval_episodes, c.student_steps,
-                                    eval_seeds),
+                                    eval_seeds, actors.lane_tasks),
            "goal_coverage": task.coverage_grid.coverage(np.asarray(goals)) if goals else 0.0,
            "invalid_goal_fraction": counters["goals_invalid"] / max(counters["rollouts"], 1),
            "train_success_rate": counters["student_successes"] / max(counters["goals_valid"], 1)}
     if "intern" in actors.policies:
         row["intern_success_rate"] = evaluate(task, actors.policies["intern"], c.eval_episodes,
-                                              c.student_steps, eval_seeds)
+                                              c.student_steps, eval_seeds, actors.lane_tasks)
     row.update({k: v for k, v in last.items() if k.endswith(("critic_loss", "actor_q", "bc_loss"))})
     return row
 
 
 def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir: str | Path | None = None,
-                   log: bool = False, resume: bool = False, tensorboard: bool = True) -> RunResult:
+                   log: bool = False, resume: bool = False, tensorboard: bool = True,
+                   task_factory: Callable[[], GoalTask] | None = None) -> RunResult:
     """Run Algorithm 1 (or a baseline, per ``config.curriculum.mode``); evaluate every k episodes.
 
     With ``out_dir``, the run folder of ``mtasp train`` is written as the run goes
     (:mod:`mtasp.run.local`); with ``resume`` too, a killed run goes on from its checkpoint.
+    Lockstep rollouts (``config.lockstep_rollouts``) need a simulator per rollout: built by
+    ``task_factory``, or by name when no ``task`` is given; a ``task`` given alone plays its
+    rollouts one after another.
     """
-    from mtasp.tasks.catalog import make_task
-
-    task = make_task(config.task) if task is None else task
+    task, task_factory = _tasks(config, task, task_factory)
     if task.spec.name != config.task:
         raise ValueError(f"task: the config names '{config.task}' but the task given is '{task.spec.name}'")
     # The learner takes the algorithm alone, as the trainer's does (a RunConfig also has services).
@@ -261,7 +259,7 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
 
     algorithm = config.algorithm() if isinstance(config, RunConfig) else config
     learner = MTASPLearner(task.spec, algorithm, success_fn=task.is_success)
-    rng = generator(config.seed, "in-process-play")  # exploration noise only
+    rng = generator(config.seed, "in-process-play")  # saved with a checkpoint; each rollout has its own
     # The same evaluation goals and start states at every evaluation (and in the distributed
     # run), so curves are comparable.
     eval_seeds = evaluation_seeds(config)
@@ -269,7 +267,8 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
     state = folder.start(learner) if folder is not None else LoopState()  # a resume restores the learner
     if state.rng_state:
         rng.bit_generator.state = state.rng_state
-    actors, recorded_goals = _Actors(learner), _recorded_goals(config)
+    recorded_goals = _recorded_goals(config)
+    actors = _Actors(learner, _lane_tasks(algorithm, task_factory, recorded_goals))
     rows: list[dict] = []
     goals: list[np.ndarray] = list(state.goals)
     episode = state.episode
@@ -293,9 +292,32 @@ def run_algorithm1(config: MTASPConfig, *, task: GoalTask | None = None, out_dir
         if folder is not None:
             folder.close()  # the last checkpoint stands; a resume goes on from it
         raise
+    finally:
+        actors.close()
     if folder is not None:
         folder.close(learner, episode, rng, time.perf_counter() - start)
     return RunResult(config, rows, learner)
+
+
+def _tasks(config: MTASPConfig, task: GoalTask | None,
+           factory: Callable[[], GoalTask] | None) -> tuple[GoalTask, Callable[[], GoalTask] | None]:
+    """The run's task, and what builds the lockstep simulators (by name when no task is given)."""
+    from mtasp.tasks.catalog import make_task
+
+    if task is not None:
+        return task, factory
+    return make_task(config.task), factory or (lambda: make_task(config.task))
+
+
+def _lane_tasks(config: MTASPConfig, factory: Callable[[], GoalTask] | None,
+                recorded: list[list[GoalRecord]] | None) -> list[GoalTask] | None:
+    """One simulator per rollout of the largest episode, for lockstep rollouts (None: one after another)."""
+    if not config.lockstep_rollouts or factory is None:
+        return None
+    c = config.curriculum
+    per_episode = c.n_teachers * c.goals_per_teacher
+    lanes = max((len(goals) for goals in recorded), default=0) if recorded else per_episode
+    return [factory() for _ in range(lanes)]
 
 
 def _recorded_goals(config: MTASPConfig) -> list[list[GoalRecord]] | None:

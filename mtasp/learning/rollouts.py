@@ -7,7 +7,7 @@ simulator: at every step the turns in a teacher phase share one stacked forward 
 the N teachers (:class:`StackedPolicies`), those in a student phase one batched forward
 of the student, those in an intern phase one of the intern; a finished turn drops out.
 
-Every turn owns its exploration noise generator (:func:`rollout_rng`), and a batched
+Every turn owns its exploration noise generator (its ``in-process-play`` stream), and a batched
 forward pass computes each row as a batch of one would (to float rounding), so the
 rollouts, rewards and transitions are those of the one-at-a-time loop for the same seeds
 (``tests/learning/test_rollouts.py``).
@@ -25,17 +25,10 @@ from mtasp.learning.maps import pack_map
 from mtasp.learning.policy import Policy, batch_inputs, explore
 from mtasp.learning.rewards import RewardTable
 from mtasp.learning.stacked import policy_forward, stack_modules
-from mtasp.tasks.base import GoalTask, TaskObservation
+from mtasp.seeding import generator
+from mtasp.tasks.base import GoalTask, StartState, TaskObservation
 from mtasp.trial.rollout import Phase, Rollout
 from mtasp.trial.turn import Role, TurnConfig, TurnMachine, TurnOutcome
-
-NOISE_STREAM = 0x6E6F
-"""Mixed into a rollout's seed for its noise generator, apart from the simulator's use of the seed."""
-
-
-def rollout_rng(seed: int) -> np.random.Generator:
-    """The exploration noise (and random goals) of the rollout whose start-state seed is ``seed``."""
-    return np.random.default_rng([seed, NOISE_STREAM])
 
 
 @dataclass
@@ -112,20 +105,23 @@ class TurnPlayer:
 
 
 def training_turn(task: GoalTask, with_teacher: bool, learners: tuple[Role, ...],
-                  curriculum: CurriculumConfig, seed: int, rng: np.random.Generator,
-                  teacher_index: int) -> tuple[TurnConfig, int]:
-    """The turn of one training rollout, and its teacher index (-1: a random goal, no teacher).
+                  curriculum: CurriculumConfig, seed: int, teacher_index: int,
+                  given: tuple[StartState, np.ndarray] | None = None) -> tuple[TurnConfig, int]:
+    """The turn of one training rollout, and its teacher index (-1: no teacher).
 
-    Without a teacher (no curriculum), s0 comes from ``task.reset(seed)`` and the goal from ``rng``.
+    Without a teacher: the ``given`` (s0, goal) of a recorded one, or (no curriculum) s0
+    from ``task.reset(seed)`` and a random goal from the turn's own ``goal`` stream
+    (``mtasp.seeding``: independent of s0 and of the exploration noise).
     """
     steps = curriculum.teacher_steps, curriculum.student_steps
     rewards = RewardTable.from_config(curriculum, task.spec)
     if with_teacher:
         return TurnConfig("train", seed, *steps, learners=learners, rewards=rewards,
                           teacher_index=teacher_index), teacher_index
-    start = task.reset(seed)
-    return TurnConfig("replay", seed, *steps, learners=learners, rewards=rewards, replay_start_state=start,
-                      replay_goal=task.sample_random_goal(rng)), -1
+    start, goal = given if given is not None else (task.reset(seed),
+                                                  task.sample_random_goal(generator(seed, "goal")))
+    return TurnConfig("offline", seed, *steps, learners=learners, rewards=rewards, given_start_state=start,
+                      given_goal=goal), -1
 
 
 def to_rollout(outcome: TurnOutcome, phases: dict[Role, Phase], teacher_index: int, episode: int) -> Rollout:

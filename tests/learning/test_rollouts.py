@@ -18,7 +18,7 @@ import pytest
 from mtasp.learning.learner import MTASPLearner
 from mtasp.learning.loop import _Actors, _play_episode, evaluate, run_algorithm1
 from mtasp.learning.policy import Policy
-from mtasp.learning.rollouts import StackedPolicies, rollout_rng
+from mtasp.learning.rollouts import StackedPolicies
 from tests.learning.conftest import tiny_config
 from tests.learning.toy import ToyTask
 
@@ -96,7 +96,7 @@ def test_a_whole_lockstep_run_matches_the_sequential_run() -> None:
     for a, b in zip(rows[False], rows[True], strict=True):
         assert a.keys() == b.keys()
         for key in a:
-            if key != "wall_time_s":
+            if key != "wall_s":
                 assert a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-4), key
 
 
@@ -114,20 +114,31 @@ def test_stacked_teachers_act_as_each_teacher_alone() -> None:
         task.reset(seed)
         observations.append(task.observe())
     which = [2, 0, 2, 1]  # teacher 2 acts twice, teacher 1 once: rows are padded per teacher
-    stacked = StackedPolicies(policies).act(observations, which, 0.3, [rollout_rng(i) for i in range(4)])
-    alone = [policies[k].act(o, 0.3, rollout_rng(i))
+    rngs = [np.random.default_rng(i) for i in range(4)]
+    stacked = StackedPolicies(policies).act(observations, which, 0.3, rngs)
+    alone = [policies[k].act(o, 0.3, np.random.default_rng(i))
              for i, (o, k) in enumerate(zip(observations, which, strict=True))]
     np.testing.assert_allclose(stacked, np.stack(alone), rtol=RTOL, atol=ATOL)
-    clean = [policies[k].act(observations[0], 0.0, rollout_rng(0)) for k in range(3)]
+    clean = [policies[k].act(observations[0], 0.0, np.random.default_rng(0)) for k in range(3)]
     assert not np.allclose(clean[0], clean[2])  # the teachers differ, so the rows must be routed right
+
+
+class _SeekRightHalf(Policy):
+    """Drives straight at goals in the right half of the box, stands still for the others."""
+
+    def act(self, obs, explore_sigma, rng):
+        if obs.desired_goal[0] <= 0:
+            return np.zeros(2, np.float32)
+        return np.clip((obs.desired_goal - obs.achieved_goal) * 10, -1, 1).astype(np.float32)
+
+    def act_batch(self, observations, explore_sigma, rngs):
+        return np.stack([self.act(o, explore_sigma, r) for o, r in zip(observations, rngs, strict=True)])
 
 
 def test_lockstep_evaluation_equals_sequential_evaluation() -> None:
     config = tiny_config("toy-point", "curriculum.student_steps=30")
     task = ToyTask()
-    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
-    seek = Policy(task.spec, "student", config.network)
-    seek.load_bytes(learner.policy_bytes("student"))
+    seek = _SeekRightHalf(task.spec, "student", config.network)
     seeds = np.arange(11)
     alone = [evaluate(task, seek, 1, 30, seeds[i:]) for i in range(11)]
     assert 0 < sum(alone) < 11  # some goals reached, some not: the rate says which
