@@ -8,10 +8,14 @@ from the paper's authors' settings and why. Build one with
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
-from mtasp.config.base import ConfigBase
+from mtasp.config.base import ConfigBase, Range
+
+_DEVICE = re.compile(r"^(cpu|mps|cuda(:\d+)?)$")
+BIG = 10**9  # the ceiling of counts that have no natural one: far beyond any run, short of overflow
 
 
 @dataclass(frozen=True)
@@ -41,21 +45,13 @@ class TD3Config(ConfigBase):
     saturation at the bounds (the HER baselines' ``action_l2``; they use 1.0 with Q-values
     about 50x larger than MT-ASP's, whose returns are at most beta)."""
 
-    def validate(self) -> None:
-        if self.batch_size < 1:
-            self.fail("batch_size", f"must be >= 1, got {self.batch_size}")
-        if not 0.0 <= self.discount < 1.0:
-            self.fail("discount", f"must be in [0, 1), got {self.discount}")
-        if not 0.0 < self.tau <= 1.0:
-            self.fail("tau", f"must be in (0, 1], got {self.tau}")
-        for name in ("actor_lr", "critic_lr"):
-            if getattr(self, name) <= 0.0:
-                self.fail(name, f"must be > 0, got {getattr(self, name)}")
-        if self.policy_delay < 1:
-            self.fail("policy_delay", f"must be >= 1, got {self.policy_delay}")
-        for name in ("target_noise", "target_noise_clip", "exploration_sigma", "action_l2"):
-            if getattr(self, name) < 0.0:
-                self.fail(name, f"must be >= 0, got {getattr(self, name)}")
+    RANGES: ClassVar[dict[str, Range]] = {
+        "batch_size": Range(1, 1_000_000), "discount": Range(0, 1, high_open=True),
+        "tau": Range(0, 1, low_open=True), "actor_lr": Range(0, 1, low_open=True),
+        "critic_lr": Range(0, 1, low_open=True), "policy_delay": Range(1, 1000),
+        "target_noise": Range(0, 10), "target_noise_clip": Range(0, 10), "exploration_sigma": Range(0, 10),
+        "action_l2": Range(0, 1000),
+    }
 
 
 @dataclass(frozen=True)
@@ -80,19 +76,16 @@ class NetworkConfig(ConfigBase):
     normalize_clip: float = 5.0
     """Clip of the standardised vector inputs."""
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "hidden_sizes": Range(1, 65536), "map_pool": Range(1, 75), "map_channels": Range(1, 4096),
+        "map_features": Range(1, 65536), "normalize_clip": Range(0, 1e6, low_open=True),
+    }
+
     def validate(self) -> None:
-        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
-            self.fail("hidden_sizes", f"must be a non-empty list of positive widths, got {self.hidden_sizes}")
-        if self.map_pool < 1:
-            self.fail("map_pool", f"must be >= 1, got {self.map_pool}")
-        if self.map_channels and min(self.map_channels) < 1:
-            self.fail("map_channels", f"must be positive widths, got {self.map_channels}")
+        if not self.hidden_sizes:
+            self.fail("hidden_sizes", "must be a non-empty list of positive widths, got []")
         if self.map_encoder == "cnn" and not self.map_channels:
             self.fail("map_channels", "the \"cnn\" encoder needs at least one conv layer")
-        if self.map_features < 1:
-            self.fail("map_features", f"must be >= 1, got {self.map_features}")
-        if self.normalize_clip <= 0.0:
-            self.fail("normalize_clip", f"must be > 0, got {self.normalize_clip}")
 
 
 @dataclass(frozen=True)
@@ -111,10 +104,9 @@ class BufferConfig(ConfigBase):
     hindsight_goals: int = 4
     """Relabelled copies per transition with ``hindsight="future"``."""
 
-    def validate(self) -> None:
-        for name in ("capacity", "demo_capacity", "hindsight_goals"):
-            if getattr(self, name) < 1:
-                self.fail(name, f"must be >= 1, got {getattr(self, name)}")
+    RANGES: ClassVar[dict[str, Range]] = {
+        "capacity": Range(1, BIG), "demo_capacity": Range(1, BIG), "hindsight_goals": Range(1, 1000),
+    }
 
 
 @dataclass(frozen=True)
@@ -169,24 +161,20 @@ class CurriculumConfig(ConfigBase):
     train_intern: bool = False
     """Also run and train the intern: the student's architecture and RL loss, no BC, no demos."""
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "n_teachers": Range(1, 1024), "goals_per_teacher": Range(1, 100_000), "episodes": Range(1, BIG),
+        "student_step_budget": Range(0, 10**15), "eval_every": Range(1, BIG), "eval_episodes": Range(1, BIG),
+        "alpha": Range(0, 1e6, low_open=True), "beta": Range(0, 1e6, low_open=True),
+        "gamma": Range(0, 1e6, low_open=True), "teacher_steps": Range(1, 1_000_000),
+        "student_steps": Range(1, 1_000_000), "bc_weight": Range(0, 1e6),
+        "demo_batch_size": Range(1, 1_000_000),
+        "student_updates_per_episode": Range(0, BIG), "teacher_updates_per_goal": Range(0, BIG),
+        "eval_seed": Range(0, 2**32 - 1),
+    }
+
     def validate(self) -> None:
-        for name in ("n_teachers", "goals_per_teacher", "episodes", "eval_every", "eval_episodes",
-                     "teacher_steps", "student_steps", "demo_batch_size"):
-            if getattr(self, name) < 1:
-                self.fail(name, f"must be >= 1, got {getattr(self, name)}")
-        for name in ("student_updates_per_episode", "teacher_updates_per_goal", "student_step_budget"):
-            if getattr(self, name) < 0:
-                self.fail(name, f"must be >= 0, got {getattr(self, name)}")
-        if self.eval_seed is not None and self.eval_seed < 0:
-            self.fail("eval_seed", f"must be >= 0 (or null), got {self.eval_seed}")
-        if self.alpha <= 0.0:
-            self.fail("alpha", f"must be > 0, got {self.alpha}")
-        if self.beta is not None and self.beta <= 0.0:
-            self.fail("beta", f"must be > 0 (or null for the task's success reward), got {self.beta}")
         if self.gamma <= self.alpha:
             self.fail("gamma", f"must be greater than alpha ({self.alpha}), got {self.gamma}")
-        if self.bc_weight < 0.0:
-            self.fail("bc_weight", f"must be >= 0, got {self.bc_weight}")
 
 
 @dataclass(frozen=True)
@@ -220,10 +208,13 @@ class MTASPConfig(ConfigBase):
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     """Algorithm 1 settings."""
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        # 2**32 - 1: the largest seed every library the run seeds takes (numpy, torch, gymnasium).
+        "seed": Range(0, 2**32 - 1), "torch_threads": Range(1, 1024),
+    }
+
     def validate(self) -> None:
         if not self.task:
             self.fail("task", "must name a task of the catalog")
-        if self.seed < 0:
-            self.fail("seed", f"must be >= 0, got {self.seed}")
-        if self.torch_threads < 1:
-            self.fail("torch_threads", f"must be >= 1, got {self.torch_threads}")
+        if not _DEVICE.match(self.device):
+            self.fail("device", f"expected a torch device such as cpu, cuda or cuda:1, got {self.device!r}")

@@ -10,9 +10,12 @@ reads them back for ``--help`` text and docs. One way in:
 * :func:`apply_overrides` folds ``--set a.b=c`` strings (YAML scalars) into that data;
 * :func:`load_config` = file + overrides + :func:`from_dict`.
 
-Cross-field rules live in each class's ``validate()`` and run from ``__post_init__``
-(see :class:`ConfigBase`), so a config built in code is checked exactly like one read
-from a file. :func:`to_dict` gives the plain data back, to record next to results.
+Every number is checked generically before anything reads it: a float must be finite
+(``.nan`` and ``.inf`` are refused), and every numeric field must lie in the :class:`Range`
+its class declares in ``RANGES`` (a numeric field without one is a programming error,
+raised on first use). Cross-field rules live in each class's ``validate()``. Both run from
+``__post_init__`` (see :class:`ConfigBase`), so a config built in code is checked exactly
+like one read from a file. :func:`to_dict` gives the plain data back, to record next to results.
 """
 
 from __future__ import annotations
@@ -20,47 +23,106 @@ from __future__ import annotations
 import ast
 import dataclasses
 import difflib
+import functools
 import inspect
 import itertools
 import json
+import math
+import re
 import textwrap
 import types
 import typing
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Literal, TypeVar, Union
+from typing import Any, ClassVar, Literal, TypeVar, Union
 
 import yaml
 
 from mtasp.errors import UserError
 
 C = TypeVar("C", bound="ConfigBase")
+_SCIENTIFIC = re.compile(r"^[-+]?([0-9]+(\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$")
 
 
 class ConfigError(UserError):
     """A config value is missing, unknown, mistyped or out of range; the message names its path."""
 
 
-class ConfigBase:
-    """Mixin for config dataclasses: ``validate()`` runs after construction.
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The values a numeric field may take: ``low`` to ``high``, each end closed unless marked open."""
 
-    Subclasses are ``@dataclass(frozen=True)`` and override :meth:`validate`, raising
-    :class:`ConfigError` via :meth:`fail` with the field's own name; :func:`from_dict`
-    prefixes the path of the enclosing config.
+    low: float
+    high: float
+    low_open: bool = False
+    high_open: bool = False
+
+    def problem(self, value: float) -> str | None:
+        """Why ``value`` is out of this range (``None`` if it is in)."""
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"must be a finite number, got {value}"
+        below = value <= self.low if self.low_open else value < self.low
+        above = value >= self.high if self.high_open else value > self.high
+        if not (below or above):
+            return None
+        return f"must be in {'(' if self.low_open else '['}{_number(self.low)}, " \
+               f"{_number(self.high)}{')' if self.high_open else ']'}, got {value}"
+
+
+def _number(bound: float) -> str:
+    return str(int(bound)) if float(bound).is_integer() and abs(bound) < 1e16 else str(bound)
+
+
+class ConfigBase:
+    """Mixin for config dataclasses: ranges, then ``validate()``, run after construction.
+
+    Subclasses are ``@dataclass(frozen=True)``, declare a :class:`Range` for each numeric
+    field (int, float, optional or tuple of them) in ``RANGES``, and override :meth:`validate`
+    for cross-field rules, raising :class:`ConfigError` via :meth:`fail` with the field's own
+    name; :func:`from_dict` prefixes the path of the enclosing config.
     """
 
     # Set by @dataclass on each subclass; declared so that the type checker knows a config
     # class is a dataclass (dataclasses.fields, from_dict).
     __dataclass_fields__: typing.ClassVar[dict[str, dataclasses.Field[Any]]]
 
+    RANGES: ClassVar[dict[str, Range]] = {}
+
     def __post_init__(self) -> None:
+        self.check_ranges()
         self.validate()
 
+    def check_ranges(self) -> None:
+        """Every numeric field finite and within its declared :class:`Range`."""
+        cls = type(self)
+        for name in _numeric_fields(cls):
+            if name not in cls.RANGES:
+                raise TypeError(f"{cls.__name__}.{name}: a numeric config field needs a Range in RANGES")
+            value = getattr(self, name)
+            for number in value if isinstance(value, tuple) else (value,):
+                problem = None if number is None else cls.RANGES[name].problem(number)
+                if problem:
+                    self.fail(name, problem)
+
     def validate(self) -> None:
-        """Check cross-field and range constraints; raise :class:`ConfigError` if violated."""
+        """Check cross-field constraints; raise :class:`ConfigError` if violated."""
 
     def fail(self, field_name: str, message: str) -> typing.NoReturn:
         raise ConfigError(f"{field_name}: {message}")
+
+
+@functools.cache
+def _numeric_fields(cls: type) -> tuple[str, ...]:
+    """The fields of ``cls`` whose annotation holds an int or a float (bools excluded)."""
+    hints = typing.get_type_hints(cls)
+    return tuple(f.name for f in dataclasses.fields(cls) if _holds_number(hints[f.name]))
+
+
+def _holds_number(annotation: Any) -> bool:
+    if annotation in (int, float):
+        return True
+    return typing.get_origin(annotation) in (Union, types.UnionType, tuple) and any(
+        _holds_number(arg) for arg in typing.get_args(annotation) if arg is not Ellipsis)
 
 
 # --------------------------------------------------------------------------- building
@@ -147,8 +209,10 @@ def _convert_scalar(annotation: Any, value: Any, path: str) -> Any:
     elif annotation is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
     elif annotation is float:
+        if isinstance(value, str) and _SCIENTIFIC.match(value):
+            value = float(value)  # YAML 1.1 reads 1e-3 (no dot) as a string; YAML 1.2 and users mean a float
         ok = isinstance(value, int | float) and not isinstance(value, bool)
-        value = float(value) if ok else value
+        value = _to_float(value) if ok else value  # NaN and infinity are refused by check_ranges
     elif annotation is str:
         ok = isinstance(value, str)
     else:
@@ -156,6 +220,13 @@ def _convert_scalar(annotation: Any, value: Any, path: str) -> Any:
     if not ok:
         raise ConfigError(f"{path}: expected {_type_name(annotation)}, got {value!r}")
     return value
+
+
+def _to_float(value: int | float) -> float:
+    try:
+        return float(value)
+    except OverflowError:  # an int too large for a float
+        return math.inf
 
 
 # --------------------------------------------------------------------------- overrides and files

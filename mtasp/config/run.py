@@ -20,12 +20,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar, Literal
 
-from mtasp.config.algorithm import MTASPConfig
-from mtasp.config.base import ConfigBase, ConfigError, apply_overrides, from_dict, read_file
+from mtasp.config.algorithm import BIG, MTASPConfig
+from mtasp.config.base import ConfigBase, ConfigError, Range, apply_overrides, from_dict, read_file
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 _ENDPOINT = re.compile(r"^grpc://[^\s/:]+:(\d{1,5})$")
 SERVICE_NAMES = ("orchestrator", "model_registry", "environment", "actors", "datalog")
+DAY_S = 86_400.0  # the ceiling of every timeout: a longer one is a typo, and never fires
 
 
 @dataclass(frozen=True)
@@ -51,18 +52,12 @@ class LauncherConfig(ConfigBase):
     """While a live intern holds a lease (``mtasp intern``), training trials carry an optional
     client slot for it; a trial waits at most this long for it to join (docs/interns.md)."""
 
-    def validate(self) -> None:
-        if self.trials_in_flight < 1:
-            self.fail("trials_in_flight", f"must be >= 1, got {self.trials_in_flight}")
-        for name in ("trial_timeout_s", "publish_timeout_s", "connect_timeout_s", "intern_join_timeout_s"):
-            if getattr(self, name) <= 0:
-                self.fail(name, f"must be > 0, got {getattr(self, name)}")
-        if self.max_inactivity_s < 1:
-            self.fail("max_inactivity_s", f"must be >= 1, got {self.max_inactivity_s}")
-        if self.trial_retries < 0:
-            self.fail("trial_retries", f"must be >= 0, got {self.trial_retries}")
-        if self.retry_backoff_s < 0:
-            self.fail("retry_backoff_s", f"must be >= 0, got {self.retry_backoff_s}")
+    RANGES: ClassVar[dict[str, Range]] = {
+        "trials_in_flight": Range(1, 1024), "trial_timeout_s": Range(0, DAY_S, low_open=True),
+        "publish_timeout_s": Range(0, DAY_S, low_open=True), "max_inactivity_s": Range(1, DAY_S),
+        "connect_timeout_s": Range(0, DAY_S, low_open=True), "trial_retries": Range(0, 1000),
+        "retry_backoff_s": Range(0, 3600), "intern_join_timeout_s": Range(0, 3600, low_open=True),
+    }
 
 
 @dataclass(frozen=True)
@@ -91,19 +86,17 @@ class ServicesConfig(ConfigBase):
     """How many times ``mtasp train`` restarts a dead environment or actor service it started
     (same port; the launcher retries the trials it took down); 0: a dead service stops the run."""
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "environment_workers": Range(1, 1024), "actor_workers": Range(1, 1024),
+        "startup_timeout_s": Range(0, DAY_S, low_open=True), "stop_timeout_s": Range(0, DAY_S, low_open=True),
+        "restarts": Range(0, 1000),
+    }
+
     def validate(self) -> None:
         for name in SERVICE_NAMES:
             url = getattr(self, name)
             if url and not valid_endpoint(url):
                 self.fail(name, f"expected an endpoint like grpc://127.0.0.1:9000, got {url!r}")
-        for name in ("environment_workers", "actor_workers"):
-            if getattr(self, name) < 1:
-                self.fail(name, f"must be >= 1, got {getattr(self, name)}")
-        for name in ("startup_timeout_s", "stop_timeout_s"):
-            if getattr(self, name) <= 0:
-                self.fail(name, f"must be > 0, got {getattr(self, name)}")
-        if self.restarts < 0:
-            self.fail("restarts", f"must be >= 0, got {self.restarts}")
 
 
 @dataclass(frozen=True)
@@ -131,11 +124,7 @@ class CheckpointConfig(ConfigBase):
     """Store every published weights version in the registry's archive (``RUN/registry``), so a
     restarted registry still has them; off: they live in its memory only."""
 
-    def validate(self) -> None:
-        if self.every < 1:
-            self.fail("every", f"must be >= 1, got {self.every}")
-        if self.buffer_tail < 0:
-            self.fail("buffer_tail", f"must be >= 0, got {self.buffer_tail}")
+    RANGES: ClassVar[dict[str, Range]] = {"every": Range(1, BIG), "buffer_tail": Range(0, BIG)}
 
 
 @dataclass(frozen=True)

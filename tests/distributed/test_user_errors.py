@@ -41,7 +41,7 @@ def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) 
      ["task: unknown task 'fetch-teleport'"]),
     (["--preset", "fetch-reach-quick", "--set", "curriculum.episodes=many"],
      ["curriculum.episodes: expected int, got 'many'"]),
-    (["--set", "launcher.trials_in_flight=0"], ["launcher.trials_in_flight: must be >= 1"]),
+    (["--set", "launcher.trials_in_flight=0"], ["launcher.trials_in_flight: must be in [1, 1024], got 0"]),
     (["--set", "services.orchestrator=localhost:9000"], ["services.orchestrator: expected an endpoint"]),
     (["--set", "curriculum.mode=none"], ["curriculum.mode"]),
 ])

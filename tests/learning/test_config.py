@@ -4,6 +4,8 @@ and the proof that every field of MTASPConfig is read somewhere."""
 from __future__ import annotations
 
 import dataclasses
+import re
+from typing import ClassVar
 
 import pytest
 
@@ -23,6 +25,7 @@ from mtasp.config import (
     save_config,
     to_dict,
 )
+from mtasp.config.base import ConfigBase, Range
 from mtasp.learning.loop import run_algorithm1
 from tests.learning.conftest import tiny_config
 from tests.learning.toy import ToyTask
@@ -40,7 +43,7 @@ CLASSES = (MTASPConfig, TD3Config, NetworkConfig, BufferConfig, CurriculumConfig
     (["network.map_encoder=resnet"], "network.map_encoder: expected one of 'pooled', 'cnn'"),
     (["network.hidden_sizes=[64, x]"], "network.hidden_sizes[1]: expected int"),
     (["curriculum.train_intern=1"], "curriculum.train_intern: expected bool, got 1"),
-    (["curriculum.beta=-1"], "curriculum.beta: must be > 0"),
+    (["curriculum.beta=-1"], "curriculum.beta: must be in (0, 1000000], got -1.0"),
     (["td3=3"], "td3: expected a mapping"),
     (["td3.batch_size"], "expected KEY=VALUE"),
 ])
@@ -109,3 +112,99 @@ def test_every_config_field_is_read() -> None:
         run_algorithm1(tracked, task=task)  # type: ignore[arg-type]
         reads |= tracked.reads
     assert sorted(set(leaf_paths(MTASPConfig)) - reads) == []
+
+
+# --------------------------------------------------------------------------- ranges (issue 15, defect 7)
+
+def _numeric_leaves(cls: type = None, prefix: str = "") -> list[tuple[str, type]]:
+    """(dotted path, scalar type) of every numeric leaf of RunConfig (tuples: their item type)."""
+    import typing
+
+    from mtasp.config.run import RunConfig
+
+    cls = cls or RunConfig
+    leaves = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        kind, path = hints[f.name], f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(kind):
+            leaves += _numeric_leaves(kind, f"{path}.")
+            continue
+        args = [a for a in typing.get_args(kind) if a not in (type(None), Ellipsis)] or [kind]
+        if args[0] in (int, float):
+            leaves.append((path, args[0]))
+    return leaves
+
+
+NUMERIC = _numeric_leaves()
+
+
+def _as_override(path: str, kind: type, text: str) -> str:
+    from mtasp.config.run import RunConfig
+
+    default = dict(to_dict(RunConfig()))
+    for key in path.split("."):
+        default = default[key]
+    return f"{path}=[{text}]" if isinstance(default, list) else f"{path}={text}"
+
+
+def test_the_generic_checks_cover_every_numeric_field() -> None:
+    paths = {path for path, _ in NUMERIC}
+    assert {"seed", "td3.actor_lr", "curriculum.alpha", "launcher.trial_timeout_s",
+            "network.hidden_sizes", "curriculum.beta", "checkpoint.replay_last"} <= paths
+    assert len(paths) >= 50
+
+
+@pytest.mark.parametrize("path", [path for path, kind in NUMERIC if kind is float])
+@pytest.mark.parametrize("text", [".nan", ".inf", "-.inf"])
+def test_every_float_field_refuses_nan_and_infinity_naming_its_key(path: str, text: str) -> None:
+    from mtasp.config.run import load_run_config
+
+    with pytest.raises(ConfigError) as error:
+        load_run_config(None, None, [_as_override(path, float, text)])
+    assert str(error.value).startswith(f"{path}: must be a finite number, got "), error.value
+
+
+@pytest.mark.parametrize(("path", "kind"), NUMERIC)
+@pytest.mark.parametrize("sign", [1, -1])
+def test_every_numeric_field_has_a_range_both_ways(path: str, kind: type, sign: int) -> None:
+    from mtasp.config.run import load_run_config
+
+    absurd = sign * (10**23 if kind is int else 1e23)
+    with pytest.raises(ConfigError) as error:
+        load_run_config(None, None, [_as_override(path, kind, str(absurd))])
+    assert str(error.value).startswith(path), error.value
+    assert "must be in " in str(error.value) and f"got {absurd}" in str(error.value), error.value
+
+
+def test_the_issue_examples_are_refused_by_name() -> None:
+    from mtasp.config.run import load_run_config
+
+    for override, message in [("td3.actor_lr=.nan", "td3.actor_lr: must be a finite number, got nan"),
+                              ("seed=100000000000000000000000", "seed: must be in [0, 4294967295], got 1"),
+                              ("curriculum.alpha=.nan", "curriculum.alpha: must be a finite number"),
+                              ("launcher.trial_timeout_s=.nan", "launcher.trial_timeout_s: must be a finite"),
+                              ("device=cuda:x", "device: expected a torch device")]:
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            load_run_config(None, None, [override])
+
+
+def test_a_numeric_field_without_a_range_is_a_programming_error() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Forgetful(ConfigBase):
+        count: int = 1
+        ratio: float = 0.5
+        RANGES: ClassVar[dict[str, Range]] = {"count": Range(0, 9)}
+
+    with pytest.raises(TypeError, match="Forgetful.ratio: a numeric config field needs a Range"):
+        Forgetful()
+    assert Range(0, 1, low_open=True).problem(0.0) == "must be in (0, 1], got 0.0"
+    assert Range(0, 1).problem(float("nan")) == "must be a finite number, got nan"
+
+
+def test_floats_in_scientific_notation_without_a_dot_are_floats() -> None:
+    # YAML 1.1 (PyYAML) reads 1e-3 as a string; YAML 1.2 and every user read it as a number.
+    config = load_config(MTASPConfig, None, ["td3.actor_lr=1e-3", "curriculum.alpha=1.5E0"])
+    assert (config.td3.actor_lr, config.curriculum.alpha) == (1e-3, 1.5)
+    with pytest.raises(ConfigError, match="seed: expected int, got '1e23'"):
+        load_config(MTASPConfig, None, ["seed=1e23"])

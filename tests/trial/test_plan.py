@@ -21,7 +21,7 @@ def test_overrides_apply_after_the_preset_and_bad_ones_are_named():
     sets = ["curriculum.n_teachers=3", "launcher.trials_in_flight=2"]
     config = load_run_config("fetch-reach-quick", None, sets)
     assert (config.curriculum.n_teachers, config.launcher.trials_in_flight) == (3, 2)
-    with pytest.raises(ConfigError, match=r"launcher\.trial_timeout_s: must be > 0"):
+    with pytest.raises(ConfigError, match=r"launcher\.trial_timeout_s: must be in \(0, 86400\]"):
         load_run_config(None, None, ["launcher.trial_timeout_s=0"])
     with pytest.raises(ConfigError, match=r"services\.actors: expected an endpoint"):
         load_run_config(None, None, ["services.actors=grpc://host"])
