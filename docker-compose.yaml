@@ -71,7 +71,7 @@ services:
 
   environment:
     <<: *mtasp
-    command: ["python", "-m", "mtasp.app.environment", "--port", "9001", "--workers", "2"]
+    command: ["python", "-P", "-m", "mtasp.app.environment", "--port", "9001", "--workers", "2"]
     healthcheck:
       test: ["CMD", "python", "docker/healthcheck.py", "127.0.0.1:9001"]
       <<: *grpc-health
@@ -80,6 +80,7 @@ services:
     <<: *mtasp
     command:
       - python
+      - -P  # the working directory shadows no module (docs/crash-safety.md)
       - -m
       - mtasp.app.actors
       - --port
@@ -112,6 +113,7 @@ services:
       - ${MTASP_RUN:-compose}
       - --
       - python
+      - -P  # the working directory shadows no module (docs/crash-safety.md)
       - -m
       - mtasp.app.trainer
       - --run-dir
@@ -140,6 +142,7 @@ services:
     # above, reading the run folder's config.yaml; the run ends when it exits (status 0: done).
     command:
       - python
+      - -P  # the working directory shadows no module (docs/crash-safety.md)
       - -m
       - mtasp.app.orchestrator
       - --run-dir

@@ -1,7 +1,10 @@
 """``python -m mtasp.app.orchestrator``: run a training run's trials against running services.
 
-Reads ``RUN/config.yaml``; writes ``RUN/launcher_stats.json`` at the end (also after an
-error or Ctrl-C). Exit status: 0 done, 2 a user error (printed in one line), 130 Ctrl-C.
+Reads ``RUN/config.yaml``; writes ``RUN/launcher_stats.json`` after every episode and at the
+end (also after an error, Ctrl-C or SIGTERM). A resumed run's launcher carries the counts of
+the sessions before it on (:meth:`LaunchStats.from_dict`). SIGTERM is taken as Ctrl-C (the
+trials in flight are terminated). Exit status: 0 done, 2 a user error (printed in one
+line), 130 Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
@@ -10,18 +13,17 @@ import argparse
 import asyncio
 import json
 import logging
+import os
+import signal
 import sys
 from pathlib import Path
 
-from mtasp.atomic import atomic_write
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 
-from .launcher import Launcher
+from .launcher import STATS_FILE, Launcher, LaunchStats
 from .trials import Endpoints
-
-STATS_FILE = "launcher_stats.json"
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -48,7 +50,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     endpoints = Endpoints(orchestrator=args.orchestrator, model_registry=args.model_registry,
                           environment=args.environment, actors=args.actors, datalog=args.datalog)
-    launcher = Launcher(config, args.run_id, endpoints, progress=not args.no_progress, run_dir=args.run_dir)
+    try:
+        launcher = Launcher(config, args.run_id, endpoints, progress=not args.no_progress,
+                            run_dir=args.run_dir)
+        launcher.stats = previous_stats(args.run_dir / STATS_FILE)
+    except UserError as error:  # e.g. a replay.goals that is not a goal dataset
+        print(f"launcher: error: {error}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c)
     code = 0
     try:
         asyncio.run(launcher.run())
@@ -59,9 +68,24 @@ def main(argv: list[str] | None = None) -> int:
         print("launcher: interrupted; the trials in flight were terminated", file=sys.stderr)
         code = 130
     finally:
-        stats = launcher.stats.to_dict()
-        atomic_write(args.run_dir / STATS_FILE, (json.dumps(stats, indent=2) + "\n").encode())
+        launcher.save_stats()
     return code
+
+
+def _sigterm_as_ctrl_c(signum: int, frame: object) -> None:
+    """SIGTERM (from ``mtasp train``, ``timeout``, systemd): one Ctrl-C, however many SIGTERMs come."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    os.kill(os.getpid(), signal.SIGINT)  # asyncio.run's own Ctrl-C handling: cancel the run, clean up
+
+
+def previous_stats(path: Path) -> LaunchStats:
+    """The stats of the launcher sessions before this one (a resumed run), or fresh ones."""
+    try:
+        return LaunchStats.from_dict(json.loads(path.read_text()))
+    except FileNotFoundError:
+        return LaunchStats()
+    except (ValueError, TypeError, KeyError) as error:
+        raise UserError(f"{path} is damaged ({error}); remove it to start its counts again") from None
 
 
 if __name__ == "__main__":

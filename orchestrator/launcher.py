@@ -27,6 +27,7 @@ offline trials of the recorded goals instead of teachers' trials.
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
 from collections import Counter, defaultdict
@@ -40,6 +41,7 @@ import cogment
 import grpc
 from tqdm import tqdm
 
+from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.intern.lease import intern_attached
@@ -52,6 +54,7 @@ from mtasp.trial.reports import LostTrial, ReportFollower, evaluation_key
 from .trials import Endpoints, trial_parameters
 
 log = logging.getLogger("mtasp.launcher")
+STATS_FILE = "launcher_stats.json"
 MAX_BACKOFF_S = 30.0
 TERMINATE_TIMEOUT_S = 10.0
 T = TypeVar("T")
@@ -76,6 +79,7 @@ class LaunchStats:
     trials_lost: int = 0                   # trials the trainer reported lost (a service went away)
     retries: int = 0                       # ... and started again
     lost: list[dict[str, Any]] = field(default_factory=list)  # each one: id, mode, episode, reason
+    sessions: int = 0                      # launcher runs of this run folder (1 + the resumes)
 
     def to_dict(self) -> dict[str, Any]:
         return {"trials_started": self.trials_started, "trials_ended": self.trials_ended,
@@ -83,7 +87,20 @@ class LaunchStats:
                 "trial_s": dict(self.trial_s), "intern_slots": self.intern_slots,
                 "first_intern_episode": self.first_intern_episode,
                 "wall_s": self.wall_s, "interrupted": self.interrupted, "error": self.error,
-                "trials_lost": self.trials_lost, "retries": self.retries, "lost": self.lost}
+                "trials_lost": self.trials_lost, "retries": self.retries, "lost": self.lost,
+                "sessions": self.sessions}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LaunchStats:
+        """The stats of the sessions before a resume: their counts go on; ``interrupted``/``error``
+        are each session's own."""
+        stats = cls(**{key: data[key] for key in (
+            "trials_started", "trials_ended", "samples", "episodes", "intern_slots", "first_intern_episode",
+            "wall_s", "trials_lost", "retries") if key in data})
+        stats.by_mode, stats.trial_s = Counter(data.get("by_mode", {})), Counter(data.get("trial_s", {}))
+        stats.lost = list(data.get("lost", []))
+        stats.sessions = int(data.get("sessions", 1))
+        return stats
 
 
 class AnnouncementFollower:
@@ -256,9 +273,23 @@ class Launcher:
         # An offline run (mtasp train --from-goals) trains on recorded goals instead of teachers'.
         self._recorded = load_recorded_goals(config) if config.offline.goals else None
         self._in_flight: set[str] = set()
+        self._clock = (time.perf_counter(), 0.0)  # (this session's start, the wall time of the ones before)
+
+    def save_stats(self) -> None:
+        """``RUN/launcher_stats.json`` now (after every episode and at the end), so a resume carries it on."""
+        if self.run_dir is not None:
+            text = json.dumps(self.stats.to_dict(), indent=2) + "\n"
+            atomic_write(self.run_dir / STATS_FILE, text.encode())
+
+    def _count_wall_time(self) -> None:
+        """``stats.wall_s``: the sessions before this one, plus this one so far."""
+        started, before = self._clock
+        self.stats.wall_s = before + time.perf_counter() - started
 
     async def run(self) -> LaunchStats:
-        started = time.perf_counter()
+        self._clock = (time.perf_counter(), self.stats.wall_s)
+        self.stats.sessions += 1
+        self.stats.interrupted, self.stats.error = False, ""
         await check_endpoints(self.endpoints, self.config.launcher.connect_timeout_s)
         context = cogment.Context(user_id="mtasp-launcher", cog_settings=_cog_settings())
         controller = context.get_controller(cogment.Endpoint(self.endpoints.orchestrator))
@@ -287,7 +318,7 @@ class Launcher:
             await watcher.close()
             await follower.close()
             await self._reports.close()
-            self.stats.wall_s = time.perf_counter() - started
+            self._count_wall_time()
         return self.stats
 
     async def _episodes(self, watcher: TrialWatcher, follower: AnnouncementFollower,
@@ -301,6 +332,8 @@ class Launcher:
             published = follower.wait_for(episode + 1, config.launcher.publish_timeout_s)
             announcement = await self._run_round(plans, watcher, announcement, follower, published)
             self.stats.episodes = episode + 1
+            self._count_wall_time()
+            self.save_stats()
             bar.set_postfix(_postfix(announcement.summary), refresh=False)
             bar.update(1)
         final = evaluation_trials(config, self.run_id, c.episodes)

@@ -3,17 +3,14 @@
 On SIGINT/SIGTERM the trainer lets the trials still streaming finish (bounded), then
 writes its final weights, stats and plot, and exits. With ``--resume`` it continues a killed
 run from ``RUN/checkpoint`` (docs/crash-safety.md). One trainer at a time writes a run
-folder: it holds ``RUN/.trainer.lock`` while it runs.
+folder: it holds ``RUN/.trainer.lock`` while it runs (:mod:`mtasp.run.lock`).
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import fcntl
-import os
 import sys
-import time
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -22,14 +19,13 @@ import cogment
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
+from mtasp.run import lock as run_lock
 from mtasp.run.core import TrainerCore
 from mtasp.sdk.context import check_reachable, configure_logging, make_context, serve_registered
 from mtasp.sdk.model_sync import Announcement, already_published, publish_weights
 from mtasp.trial.reports import TrialReport, publish_report
 
 from .service import TrainerService
-
-LOCK_POLL_S = 0.1
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -84,29 +80,16 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
         await core.close()
 
 
-def lock_run(run_dir: Path, timeout_s: float) -> int:
-    """Hold ``RUN/.trainer.lock`` (released when this process ends, however it ends)."""
-    path = run_dir / ".trainer.lock"
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return fd
-        except BlockingIOError:
-            if time.monotonic() > deadline:
-                os.close(fd)
-                raise UserError(f"another trainer holds {path}: is this run still running?") from None
-            time.sleep(LOCK_POLL_S)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     configure_logging(args.log_level)
     try:
         config = from_dict(RunConfig, read_file(args.run_dir / "config.yaml"))
-        lock_run(args.run_dir, args.lock_timeout)
-        asyncio.run(serve(args, config))
+        lock = run_lock.hold(args.run_dir, args.lock_timeout)
+        try:
+            asyncio.run(serve(args, config))
+        finally:
+            run_lock.release(lock)
     except (UserError, ConfigError, OSError) as error:
         print(f"trainer: error: {error}", file=sys.stderr)
         return 2

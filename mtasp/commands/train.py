@@ -12,6 +12,7 @@ import argparse
 import json
 import secrets
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -24,14 +25,16 @@ from mtasp.commands.common import add_config_arguments, config_from_args, config
 from mtasp.config.base import from_dict, read_file, to_dict
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
+from mtasp.run import lock as run_lock
 from mtasp.run.metrics import read_table
 from mtasp.run.resume import plan_resume
 from mtasp.run.tracking import check_tracker
 from mtasp.sdk.requirement import require_cogment
-from mtasp.stack.processes import Stack, die_with_parent
+from mtasp.stack.processes import Stack, die_with_parent, python_module
 from mtasp.stack.supervisor import SERVICE_LOST, stop_launcher, supervise
 
 ENDPOINT_FLAGS = ("orchestrator", "model_registry", "environment", "actors", "datalog")
+SIGTERM_STATUS = 143  # 128 + SIGTERM, as a shell reports a process that SIGTERM ended
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -77,10 +80,23 @@ def run(args: argparse.Namespace) -> int:
     if config.curriculum.mode != "teachers" and not config.offline.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
                         "no-curriculum baseline in process (mtasp local --baseline no_curriculum)")
+    if config.replay.goals:
+        from mtasp.intern.offline import load_replay
+
+        load_replay(config)  # a replay.goals that is not a goal dataset fails here, before anything starts
     run_id = args.run_id or new_run_id()
     prepare_run_dir(args.run_dir, args.overwrite)
     write_run_files(args.run_dir, config, run_id)
     return execute(args.run_dir, config, run_id, progress=not args.no_progress)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, systemd, ``docker stop``, CI cancellation): handled as Ctrl-C is."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the clean stop it starts is not cut short by another
+    raise Terminated()
 
 
 def execute(run_dir: Path, config: RunConfig, run_id: str, progress: bool, resume: bool = False) -> int:
@@ -88,13 +104,16 @@ def execute(run_dir: Path, config: RunConfig, run_id: str, progress: bool, resum
     stack = Stack(config, run_dir, run_id, resume=resume)
     started = time.perf_counter()
     code = 1
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         urls = stack.start()
         code = run_launcher(stack, run_dir, run_id, urls, progress=progress)
-    except KeyboardInterrupt:
-        code = 130
+    except KeyboardInterrupt as interrupt:
+        code = SIGTERM_STATUS if isinstance(interrupt, Terminated) else 130
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the services' stop is not cut short either
         exits = stack.stop()
+        signal.signal(signal.SIGTERM, previous)
     failed = {name: status for name, status in exits.items() if status not in (0, -15)}
     report(run_dir, code, time.perf_counter() - started, failed)
     return code
@@ -111,6 +130,7 @@ def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
         raise UserError(f"--resume continues a run with its own config.yaml and services; "
                         f"drop {', '.join(given)}")
     run_dir = args.resume
+    run_lock.check_not_running(run_dir, "--resume", note=note)
     for name in ("config.yaml", "run.json"):
         if not (run_dir / name).is_file():
             raise UserError(f"{run_dir / name} is missing: {run_dir} is not a run folder of mtasp train")
@@ -151,13 +171,30 @@ def new_run_id() -> str:
 
 
 def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
-    """An empty run folder; an existing non-empty one only with ``--overwrite`` (nothing is lost silently)."""
+    """An empty run folder; an existing non-empty one only with ``--overwrite`` (nothing is lost silently).
+
+    A folder that a live trainer holds (:mod:`mtasp.run.lock`) is never removed; a path that
+    is a file, or a folder that cannot be made, is a one-line error before anything starts.
+    """
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"--run-dir {run_dir}: is a file, not a folder; choose another --run-dir")
     if run_dir.exists() and any(run_dir.iterdir()):
         if not overwrite:
             raise UserError(f"run folder {run_dir} exists and is not empty; choose another --run-dir "
                             "or pass --overwrite to replace it")
+        run_lock.check_not_running(run_dir, "--overwrite", note=note)
         shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".writable"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise UserError(f"--run-dir {run_dir}: cannot create or write it ({error.strerror})") from None
+
+
+def note(message: str) -> None:
+    print(f"mtasp train: {message}", file=sys.stderr, flush=True)
 
 
 def write_run_files(run_dir: Path, config: RunConfig, run_id: str) -> None:
@@ -169,23 +206,31 @@ def write_run_files(run_dir: Path, config: RunConfig, run_id: str) -> None:
 
 def run_launcher(stack: Stack, run_dir: Path, run_id: str, urls: dict[str, str], progress: bool) -> int:
     """Run the launcher in the foreground, under supervision; on Ctrl-C let it terminate its trials."""
-    argv = [sys.executable, "-m", "mtasp.app.orchestrator", "--run-dir", str(run_dir), "--run-id", run_id,
+    argv = [*python_module("mtasp.app.orchestrator"), "--run-dir", str(run_dir), "--run-id", run_id,
             *[arg for name in ENDPOINT_FLAGS for arg in (f"--{name.replace('_', '-')}", urls[name])]]
     if not progress:
         argv.append("--no-progress")
     launcher = subprocess.Popen(argv, preexec_fn=die_with_parent)
     try:
         return supervise(stack, launcher, run_dir)
-    except KeyboardInterrupt:
-        stop_launcher(launcher, interrupted=True)  # it got the same SIGINT: let it clean up, bounded
+    except KeyboardInterrupt as interrupt:
+        # A Ctrl-C reached the launcher too (same process group); a SIGTERM may have reached
+        # only us: pass it on (the launcher takes it as one Ctrl-C, however many come).
+        if isinstance(interrupt, Terminated) and launcher.poll() is None:
+            launcher.send_signal(signal.SIGTERM)
+        stop_launcher(launcher, interrupted=True)  # let it clean up, bounded
         raise
 
 
 def report(run_dir: Path, code: int, wall_s: float, failed: dict[str, int]) -> None:
     evals = [row for row in read_table(run_dir, "eval") if row.get("success_rate", "") != ""]
     last = f"; success rate on random goals {float(evals[-1]['success_rate']):.2f}" if evals else ""
-    status = {0: "finished", 130: "interrupted", SERVICE_LOST: "stopped"}.get(code, "failed")
+    status = {0: "finished", 130: "interrupted", SIGTERM_STATUS: "stopped by SIGTERM",
+              SERVICE_LOST: "stopped"}.get(code, "failed")
     print(f"mtasp train: {status} in {wall_s:.0f} s{last}; results in {run_dir}/", file=sys.stderr)
     for name, status_code in failed.items():
         print(f"mtasp train: warning: the {name} service exited with status {status_code} "
               f"(see {run_dir}/logs/{name}.log)", file=sys.stderr)
+    if code in (130, SIGTERM_STATUS):
+        print(f"mtasp train: the run stopped cleanly after its last checkpoint; continue it with: "
+              f"mtasp train --resume {run_dir}", file=sys.stderr)

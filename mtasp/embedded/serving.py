@@ -34,20 +34,26 @@ def release_reserved_port() -> None:
             os.close(int(fd))
 
 
-def add_port(server: grpc.aio.Server, port: int, host: str | None = None) -> int:
+def add_port(server: grpc.aio.Server, port: int, host: str | None = None, option: str = "--port") -> int:
     """Bind ``server`` to ``host:port`` (port 0 picks a free one) and return the bound port.
 
-    Create ``server`` with :data:`SERVER_OPTIONS` so that a taken port is an error.
+    Create ``server`` with :data:`SERVER_OPTIONS` so that a taken port is an error; its
+    message names the port and ``option``, the flag that chooses another.
     """
     address = f"{host or bind_host()}:{port}"
     release_reserved_port()
     try:
         bound = server.add_insecure_port(address)
     except RuntimeError as error:  # grpcio >= 1.6x raises instead of returning 0
-        raise OSError(f"cannot bind {address}: the port is taken or the host is not local") from error
+        raise OSError(port_taken(address, option)) from error
     if bound == 0:
-        raise OSError(f"cannot bind {address}: the port is taken or the host is not local")
+        raise OSError(port_taken(address, option))
     return bound
+
+
+def port_taken(address: str, option: str) -> str:
+    return (f"cannot serve on {address}: the port is taken (or the host is not local); "
+            f"choose another with {option}")
 
 
 class StopSignal:

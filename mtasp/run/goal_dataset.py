@@ -110,8 +110,11 @@ def read_goal_dataset(path: str | Path) -> list[GoalRecord]:
         path = path / FILE_NAME
     if not path.is_file():
         raise UserError(f"no goal dataset at {path}")
-    data = path.read_bytes()
-    lines = data[:data.rfind(b"\n") + 1].decode("utf-8").splitlines()
+    try:
+        data = path.read_bytes()
+        lines = data[:data.rfind(b"\n") + 1].decode("utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as error:
+        raise UserError(f"{path}: cannot read it as a goal dataset ({error})") from None
     records = []
     for number, line in enumerate(lines, start=1):
         try:

@@ -2,7 +2,9 @@
 
 * :func:`serve_registered` runs ``context.serve_all_registered`` bound to
   :func:`mtasp.embedded.serving.bind_host` (loopback by default). SDK 2.10 binds
-  ``[::]`` unconditionally; its server factory is swapped for one that honours the host.
+  ``[::]`` unconditionally, with gRPC's ``SO_REUSEPORT`` on (a second service on a taken port
+  would share it); its server factory is swapped for one that honours the host and
+  refuses a taken port, naming it and ``--port``.
   That patch (and the stop of ``Context._grpc_server``) relies on private internals of
   SDK 2.10.1, so importing this module with any other SDK is a :class:`UserError`
   (:func:`check_sdk_version`).
@@ -59,8 +61,8 @@ def _make_bound_server(served_endpoint: cogment.ServedEndpoint) -> tuple[grpc.ai
     """The SDK's server factory, bound to :func:`bind_host` instead of every interface."""
     if served_endpoint.using_ssl():
         raise NotImplementedError("TLS endpoints are not supported by the MT-ASP services")
-    server = grpc.aio.server(options=SERVER_OPTIONS)
-    return server, add_port(server, served_endpoint.port)
+    server = grpc.aio.server(options=SERVER_OPTIONS)  # a taken port is refused, not shared
+    return server, add_port(server, served_endpoint.port, option="--port")
 
 
 check_sdk_version(cogment.__version__)

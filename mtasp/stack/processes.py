@@ -5,13 +5,16 @@ process bound to 127.0.0.1 on a free port (picked by the OS and held for the ser
 binds it: :class:`PortReservation`), with its output in ``RUN/logs/NAME.log``:
 
 ========================  ==========================================================
-model registry            ``mtasp services model_registry --port P --archive_dir RUN/registry``
-orchestrator              ``mtasp services orchestrator --lifecycle_port P --actor_port P``
-environment               ``python -m mtasp.app.environment --port P``
-actors                    ``python -m mtasp.app.actors --port P --model-registry URL``
-trainer (datalog)         ``python -m mtasp.app.trainer --port P --run-dir RUN --run-id ID
+model registry            ``python -P -m mtasp services model_registry --port P --archive_dir RUN/registry``
+orchestrator              ``python -P -m mtasp services orchestrator --lifecycle_port P --actor_port P``
+environment               ``python -P -m mtasp.app.environment --port P``
+actors                    ``python -P -m mtasp.app.actors --port P --model-registry URL``
+trainer (datalog)         ``python -P -m mtasp.app.trainer --port P --run-dir RUN --run-id ID
                           --model-registry URL``
 ========================  ==========================================================
+
+``-P`` keeps the working directory off ``sys.path`` (:func:`python_module`): a ``trainer.py``
+or ``concurrent.py`` where ``mtasp train`` runs replaces nothing.
 
 A service is ready when its gRPC port accepts a connection; one that exits or does not
 get ready within ``services.startup_timeout_s`` stops the start-up with a
@@ -72,6 +75,16 @@ def die_with_parent() -> None:
     """
     if _PRCTL is not None:
         _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def python_module(module: str) -> list[str]:
+    """argv running ``python -m module`` so that the working directory cannot shadow any module.
+
+    ``python -m`` puts the working directory first on ``sys.path``: a ``trainer.py`` or a
+    ``concurrent.py`` there would replace the project's or the standard library's. ``-P``
+    (Python >= 3.11) leaves it out; the project comes from its installation.
+    """
+    return [sys.executable, "-P", "-m", module]
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -192,19 +205,18 @@ class Stack:
 
     def _argv(self, name: str, port: int) -> list[str]:
         services, registry = self.config.services, self.urls["model_registry"]
-        mtasp = [sys.executable, "-m", "mtasp", "services"]
-        python = [sys.executable, "-m"]
+        mtasp = [*python_module("mtasp"), "services"]
         return {
             "model_registry": [*mtasp, "model_registry", "--port", str(port),
                                "--archive_dir", str(self.run_dir / "registry")],
             "orchestrator": [*mtasp, "orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
                              "--log_level", "warning"],
-            "environment": [*python, "mtasp.app.environment", "--port", str(port),
+            "environment": [*python_module("mtasp.app.environment"), "--port", str(port),
                             "--workers", str(services.environment_workers)],
-            "actors": [*python, "mtasp.app.actors", "--port", str(port), "--model-registry", registry,
+            "actors": [*python_module("mtasp.app.actors"), "--port", str(port), "--model-registry", registry,
                        "--workers", str(services.actor_workers)],
-            "datalog": [*python, "mtasp.app.trainer", "--port", str(port), "--run-dir", str(self.run_dir),
-                        "--run-id", self.run_id, "--model-registry", registry,
+            "datalog": [*python_module("mtasp.app.trainer"), "--port", str(port),
+                        "--run-dir", str(self.run_dir), "--run-id", self.run_id, "--model-registry", registry,
                         *(["--resume"] if self.resume else [])],
         }[name]
 

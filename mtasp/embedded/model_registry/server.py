@@ -291,11 +291,7 @@ async def serve(options: RegistryOptions) -> None:
     registry = ModelRegistry(Archive(options.archive_dir), options.cache_max_items)
     await registry.open()
     server = build_server(registry, options)
-    try:
-        port = add_port(server, options.port)
-    except RuntimeError as error:  # grpcio 1.86 raises instead of returning 0 as add_port expects
-        raise OSError(f"cannot bind {bind_host()}:{options.port}: the port is taken or the host is not local"
-                      ) from error
+    port = add_port(server, options.port, option="--port")
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     # Handlers go in before the "listening" line, so a signal sent as soon as it is read is caught.

@@ -21,7 +21,7 @@ from mtasp.embedded.orchestrator.lifecycle import TrialLifecycleServicer
 from mtasp.embedded.orchestrator.params import ParamsError, load_default_params
 from mtasp.embedded.orchestrator.prometheus import PrometheusMetrics
 from mtasp.embedded.orchestrator.server import GRPC_OPTIONS, Orchestrator
-from mtasp.embedded.serving import add_port, bind_host, serve_until_signal
+from mtasp.embedded.serving import SERVER_OPTIONS, add_port, bind_host, serve_until_signal
 from mtasp.errors import UserError
 
 # flag -> (environment variables, in priority order; default; help)
@@ -116,13 +116,13 @@ async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParam
         orchestrator = Orchestrator(default_params, hooks, args.gc_frequency, prometheus)
     except ParamsError as error:
         raise UserError(f"--pre_trial_hooks: {error}") from None
-    server = grpc.aio.server(options=GRPC_OPTIONS)
+    server = grpc.aio.server(options=GRPC_OPTIONS + SERVER_OPTIONS)  # a taken port is refused, not shared
     orchestrator_pb2_grpc.add_TrialLifecycleSPServicer_to_server(TrialLifecycleServicer(orchestrator), server)
     orchestrator_pb2_grpc.add_ClientActorSPServicer_to_server(ClientActorServicer(orchestrator), server)
     try:
-        add_port(server, args.lifecycle_port)
+        add_port(server, args.lifecycle_port, option="--lifecycle_port")
         if args.actor_port != args.lifecycle_port:
-            add_port(server, args.actor_port)
+            add_port(server, args.actor_port, option="--actor_port")
     except OSError as error:
         raise UserError(str(error)) from None
     if args.prometheus_port:
