@@ -52,11 +52,21 @@ def atomic_write(path: Path, data: bytes, durable: bool = True) -> None:
                 file.flush()
                 os.fsync(file.fileno())
         os.replace(temp, path)
+    except OSError as error:
+        temp.unlink(missing_ok=True)
+        raise with_path(error, path) from error
     except BaseException:
         temp.unlink(missing_ok=True)
         raise
     if durable:
         fsync_dir(path.parent)
+
+
+def with_path(error: OSError, path: Path) -> OSError:
+    """``error`` naming ``path`` (a failed ``write`` or ``fsync`` names no file, only "No space left")."""
+    if error.filename is not None:
+        return error
+    return type(error)(error.errno, error.strerror, str(path))
 
 
 def staging_dir(final: Path) -> Path:

@@ -68,7 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         print("launcher: interrupted; the trials in flight were terminated", file=sys.stderr)
         code = 130
     finally:
-        launcher.save_stats()
+        try:
+            launcher.save_stats()
+        except OSError as error:  # e.g. a full disk: the run's other files say what happened
+            print(f"launcher: error: cannot write {STATS_FILE}: {error}", file=sys.stderr)
     return code
 
 

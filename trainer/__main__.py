@@ -10,15 +10,17 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import logging
 import sys
 from collections.abc import Mapping
 from pathlib import Path
 
 import cogment
+import grpc
 
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
-from mtasp.errors import UserError
+from mtasp.errors import UserError, tell_parent
 from mtasp.run import lock as run_lock
 from mtasp.run.core import TrainerCore
 from mtasp.sdk.context import check_reachable, configure_logging, make_context, serve_registered
@@ -26,6 +28,10 @@ from mtasp.sdk.model_sync import Announcement, already_published, publish_weight
 from mtasp.trial.reports import TrialReport, publish_report
 
 from .service import TrainerService
+
+log = logging.getLogger("mtasp.trainer")
+FATAL_ANNOUNCE_S = 10.0  # how long announcing a fatal error may take
+FATAL_GRACE_S = 30.0     # how long a trainer that announced one waits to be stopped
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -60,24 +66,74 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
             check_again = False
             present = await already_published(registry, args.run_id, weights, announcement.episode)
             weights = {agent: data for agent, data in weights.items() if agent not in present}
+        # An error announcement is never archived: it may be the disk that failed, and a
+        # resumed run must not find it there.
         await publish_weights(registry, args.run_id, weights, announcement,
-                              store=config.checkpoint.store_versions)
+                              store=config.checkpoint.store_versions and not announcement.error)
 
     async def report(trial_report: TrialReport) -> None:
         await publish_report(registry, args.run_id, trial_report)
 
     core = TrainerCore(config, args.run_dir, publish, report=report, resume=args.resume, run_id=args.run_id)
-    service = TrainerService(core)
+    fatal = FatalError(core, args.run_dir)
+    service = TrainerService(core, on_fatal=fatal.stop_run)
     service.register(context)
 
     async def stop() -> None:
-        await service.drain(args.drain_timeout)
+        if not fatal.reason:
+            await service.drain(args.drain_timeout)
 
     try:
         await core.start()
-        await serve_registered(context, args.port, on_stop=stop)
+        await serve_registered(context, args.port, on_stop=stop, until=fatal.wait())
     finally:
-        await core.close()
+        try:
+            await core.close()
+        except OSError:
+            if not fatal.reason:
+                raise
+            log.exception("could not write the final stats after the error")
+    if fatal.reason:
+        raise UserError(fatal.reason)
+
+
+def describe(error: BaseException) -> str:
+    """``error`` in one line: its type and message (a gRPC error: the call's status and details)."""
+    if isinstance(error, grpc.aio.AioRpcError):
+        return f"a call to the model registry failed ({error.code().name}): {error.details()}"
+    return " ".join(f"{type(error).__name__}: {error}".split())
+
+
+class FatalError:
+    """The first error that stops the trainer: announced to the launcher at once, then the trainer stops.
+
+    The announcement is not archived (it may be the disk that failed) and names the cause,
+    e.g. ``OSError: [Errno 28] No space left on device: 'RUN/goals.jsonl'``. The trainer then
+    waits (at most :data:`FATAL_GRACE_S`) for ``mtasp train`` to stop it, so that the launcher,
+    not a dead service, reports the cause; alone, it stops by itself.
+    """
+
+    def __init__(self, core: TrainerCore, run_dir: Path) -> None:
+        self.core = core
+        self.run_dir = run_dir
+        self.reason = ""
+        self._stopped = asyncio.Event()
+
+    async def stop_run(self, error: BaseException) -> None:
+        if self.reason:
+            return
+        self.reason = (f"the trainer stopped: {describe(error)}; fix that, then continue the "
+                       f"run from its last checkpoint with: mtasp train --resume {self.run_dir}")
+        try:
+            await asyncio.wait_for(self.core.announce_error(self.reason), FATAL_ANNOUNCE_S)
+        except Exception:  # noqa: BLE001 - the trainer stops anyway; its exit is the signal then
+            log.exception("could not announce the error")
+            self._stopped.set()
+            return
+        asyncio.get_running_loop().call_later(FATAL_GRACE_S, self._stopped.set)
+
+    async def wait(self) -> None:
+        await self._stopped.wait()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
             run_lock.release(lock)
     except (UserError, ConfigError, OSError) as error:
         print(f"trainer: error: {error}", file=sys.stderr)
+        tell_parent(f"trainer: error: {error}")
         return 2
     return 0
 

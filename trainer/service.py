@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Awaitable, Callable
 
 import cogment
 from cogment.datalog import DatalogSession
@@ -19,10 +20,15 @@ log = logging.getLogger("mtasp.trainer")
 
 
 class TrainerService:
-    """Feeds every trial's samples to the core; knows how many trials are still streaming."""
+    """Feeds every trial's samples to the core; knows how many trials are still streaming.
 
-    def __init__(self, core: TrainerCore) -> None:
+    Any exception while handling a trial (a full disk, a removed run folder, a bug) goes to
+    ``on_fatal``: the SDK would only log it, and the run would wait for weights that never come.
+    """
+
+    def __init__(self, core: TrainerCore, on_fatal: Callable[[BaseException], Awaitable[None]]) -> None:
         self.core = core
+        self.on_fatal = on_fatal
         self.active = 0
         self._idle = asyncio.Event()
         self._idle.set()
@@ -36,6 +42,9 @@ class TrainerService:
         self._idle.clear()
         try:
             await self._consume(session)
+        except Exception as error:  # noqa: BLE001 - every cause must end the run, loudly
+            log.exception("trial %s: the trainer cannot go on", session.trial_id)
+            await self.on_fatal(error)
         finally:
             self.active -= 1
             if self.active == 0:

@@ -252,6 +252,12 @@ class TrainerCore:
         self.errors.append(reason)
         await self._publish(self.stats["episodes"], error=reason)
 
+    async def announce_error(self, reason: str) -> None:
+        """Tell the launcher the run cannot go on (a fatal error of the trainer itself)."""
+        log.error("%s", reason)
+        self.errors.append(reason)
+        await self._publish(self.stats["episodes"], error=reason)
+
     def _acting_agents(self, record: TrialRecord) -> dict[str, int]:
         """Agent -> the policy version its actions in ``record`` carried."""
         agents = {}

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mtasp.atomic import cut_torn_tail
+from mtasp.atomic import cut_torn_tail, with_path
 from mtasp.errors import UserError
 from mtasp.tasks.base import StartState
 
@@ -78,12 +78,15 @@ class GoalDatasetWriter:
     def append(self, records: Iterable[GoalRecord]) -> int:
         """Write ``records`` (one ``write`` each) and make them durable; return how many."""
         count = 0
-        for record in records:
-            self._file.write(record.to_json().encode("utf-8") + b"\n")
-            count += 1
-        if count:
-            self._file.flush()
-            os.fsync(self._file.fileno())
+        try:
+            for record in records:
+                self._file.write(record.to_json().encode("utf-8") + b"\n")
+                count += 1
+            if count:
+                self._file.flush()
+                os.fsync(self._file.fileno())
+        except OSError as error:
+            raise with_path(error, self.path) from error
         return count
 
     def size(self) -> int:

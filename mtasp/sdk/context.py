@@ -76,13 +76,15 @@ def make_context(user_id: str) -> cogment.Context:
 
 
 async def serve_registered(context: cogment.Context, port: int,
-                           on_stop: Callable[[], Awaitable[None]] | None = None) -> None:
-    """Serve what ``context`` has registered until SIGINT/SIGTERM, then ``on_stop`` and stop.
+                           on_stop: Callable[[], Awaitable[None]] | None = None,
+                           until: Awaitable[object] | None = None) -> None:
+    """Serve what ``context`` has registered until SIGINT/SIGTERM (or ``until`` is done), then
+    ``on_stop`` and stop.
 
     A server that fails (e.g. its port is taken) raises here, with the SDK's error.
     """
     serving = asyncio.create_task(context.serve_all_registered(cogment.ServedEndpoint(port=port)))
-    stop = asyncio.create_task(wait_for_stop_signal())
+    stop = asyncio.create_task(_first(wait_for_stop_signal(), until))
     try:
         await asyncio.wait({serving, stop}, return_when=asyncio.FIRST_COMPLETED)
         if serving.done():
@@ -97,6 +99,17 @@ async def serve_registered(context: cogment.Context, port: int,
             await context._grpc_server.stop(2.0)
         serving.cancel()
         await asyncio.gather(serving, stop, return_exceptions=True)
+
+
+async def _first(*awaitables: Awaitable[object] | None) -> None:
+    """Return when the first of ``awaitables`` (``None`` ones left out) is done; cancel the others."""
+    tasks = [asyncio.ensure_future(a) for a in awaitables if a is not None]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
 
 
 async def serve_service(context: cogment.Context, service: Any, port: int) -> None:

@@ -47,7 +47,7 @@ import grpc
 from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
 from mtasp.embedded.serving import RESERVED_FD_ENV
-from mtasp.errors import UserError
+from mtasp.errors import ERROR_FD_VARIABLE, UserError
 
 LOG_DIR = "logs"
 SERVICES_FILE = "services.json"
@@ -147,6 +147,21 @@ class ServiceProcess:
     log_path: Path
     argv: list[str] = field(default_factory=list)
     restarts: int = 0
+    error_pipe: int | None = None  # the read end of the pipe its fatal error comes through
+
+    def last_words(self) -> str:
+        """What the (dead) service said through its error pipe (:func:`mtasp.errors.tell_parent`)."""
+        if self.error_pipe is None:
+            return ""
+        os.set_blocking(self.error_pipe, False)
+        try:
+            lines = os.read(self.error_pipe, 65536).decode(errors="replace").strip().splitlines()
+            return lines[-1] if lines else ""
+        except BlockingIOError:
+            return ""
+        finally:
+            os.close(self.error_pipe)
+            self.error_pipe = None
 
     def log_tail(self, lines: int = 15) -> str:
         try:
@@ -156,7 +171,11 @@ class ServiceProcess:
         return "\n".join(text[-lines:]) or "(empty log)"
 
     def stop(self, timeout_s: float) -> int:
-        return terminate(self.process, timeout_s)
+        code = terminate(self.process, timeout_s)
+        if self.error_pipe is not None:
+            os.close(self.error_pipe)
+            self.error_pipe = None
+        return code
 
 
 class Stack:
@@ -224,17 +243,26 @@ class Stack:
         """Start service ``name``, handing it its reserved port if it has one (a restart has none)."""
         log_path = self.run_dir / LOG_DIR / f"{name}.log"
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", "MTASP_BIND_HOST": self.host}
+        error_read, error_write = os.pipe()
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "MTASP_BIND_HOST": self.host,
+               ERROR_FD_VARIABLE: str(error_write)}
         if reservation is not None:
             env = reservation.child_env(env)
-        with log_path.open("ab") as log:
-            process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                       stdin=subprocess.DEVNULL, start_new_session=True,
-                                       preexec_fn=die_with_parent,
-                                       pass_fds=reservation.pass_fds() if reservation else ())
+        passed = (error_write, *(reservation.pass_fds() if reservation else ()))
+        try:
+            with log_path.open("ab") as log:
+                process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                           stdin=subprocess.DEVNULL, start_new_session=True,
+                                           preexec_fn=die_with_parent, pass_fds=passed)
+        except BaseException:
+            os.close(error_read)
+            raise
+        finally:
+            os.close(error_write)
         if reservation is not None:
             reservation.close()  # the service holds it now
-        self.processes.append(ServiceProcess(name, self.urls[name], process, log_path, argv))
+        self.processes.append(ServiceProcess(name, self.urls[name], process, log_path, argv,
+                                             error_pipe=error_read))
 
     def dead(self) -> list[ServiceProcess]:
         """The services started here that have exited."""
@@ -243,6 +271,7 @@ class Stack:
     def restart(self, service: ServiceProcess) -> ServiceProcess:
         """Start a dead service again (same port, same arguments) and wait until it is ready."""
         self.processes.remove(service)
+        service.last_words()  # closes its error pipe
         self._spawn(service.name, service.argv)
         fresh = self.processes[-1]
         fresh.restarts = service.restarts + 1

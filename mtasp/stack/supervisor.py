@@ -54,8 +54,10 @@ def _bring_back(stack: Stack, service: ServiceProcess, run_dir: Path) -> bool:
     if service.name not in RESTARTABLE or service.restarts >= limit:
         why = (f"it was restarted {service.restarts} times (services.restarts = {limit})"
                if service.name in RESTARTABLE else "its state cannot be rebuilt in mid-run")
-        note(f"error: the {service.name} service died (status {status}; log {service.log_path}) and {why}; "
-             f"the run stops. Continue it with: mtasp train --resume {run_dir}")
+        said = service.last_words() or last_error(service)
+        hint = "" if "--resume" in said else f" Continue it with: mtasp train --resume {run_dir}"
+        note(f"error: the {service.name} service died (status {status}; log {service.log_path}) and {why}"
+             f"{f'; it said: {said}' if said else ''}; the run stops.{hint}")
         return False
     note(f"warning: the {service.name} service died (status {status}); restarting it on {service.url} "
          f"(restart {service.restarts + 1} of {limit})")
@@ -67,6 +69,12 @@ def _bring_back(stack: Stack, service: ServiceProcess, run_dir: Path) -> bool:
         return False
     note(f"the {fresh.name} service is back (pid {fresh.process.pid}); the launcher retries its lost trials")
     return True
+
+
+def last_error(service: ServiceProcess) -> str:
+    """The last line of ``service``'s log that reports an error (the cause of its death, if it said)."""
+    lines = [line for line in service.log_tail(40).splitlines() if "error" in line.lower()]
+    return lines[-1].strip() if lines else ""
 
 
 def stop_launcher(launcher: subprocess.Popen, interrupted: bool = False) -> None:
