@@ -64,7 +64,8 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
         nonlocal check_again
         if check_again:
             check_again = False
-            present = await already_published(registry, args.run_id, weights, announcement.episode)
+            present = await already_published(registry, args.run_id, weights, announcement.episode,
+                                              archive=args.run_dir / "registry")
             weights = {agent: data for agent, data in weights.items() if agent not in present}
         # An error announcement is never archived: it may be the disk that failed, and a
         # resumed run must not find it there.
@@ -89,10 +90,10 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
     finally:
         try:
             await core.close()
-        except OSError:
+        except Exception:  # noqa: BLE001 - after a fatal error, its cause is what the user must read
             if not fatal.reason:
                 raise
-            log.exception("could not write the final stats after the error")
+            log.exception("could not write the final stats and plot after the error")
     if fatal.reason:
         raise UserError(fatal.reason)
 

@@ -140,7 +140,7 @@ def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
         run_id = str(info["run_id"])
     except (ValueError, KeyError, TypeError) as error:
         raise UserError(f"{run_dir / 'run.json'} is damaged ({error}); nothing was changed") from None
-    point = plan_resume(run_dir, config.task)
+    point = plan_resume(run_dir, config)
     episodes = config.curriculum.episodes
     final = [row for row in read_table(run_dir, "eval") if int(float(row["episode"])) >= episodes]
     if point.episode >= episodes and final:

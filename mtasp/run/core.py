@@ -81,7 +81,7 @@ class TrainerCore:
         self.publish = publish
         self.report = report
         # Resuming: check the run folder against its checkpoint before anything is written to it.
-        point = plan_resume(self.run_dir, config.task) if resume else None
+        point = plan_resume(self.run_dir, config) if resume else None
         self.task = make_task(config.task) if task is None else task
         self.learner = MTASPLearner(self.task.spec, config.algorithm(), success_fn=self.task.is_success)
         # The phases this trainer learns from; a client intern's (docs/interns.md) are its own business.

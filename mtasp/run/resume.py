@@ -12,8 +12,9 @@ write it twice:
   (the evaluation round at ``E`` runs again, on the same weights).
 
 :func:`plan_resume` only reads and checks (a damaged checkpoint, a goal dataset that does
-not match it or is of another task: a :class:`~mtasp.errors.UserError` naming the file,
-nothing changed); :func:`cut_goal_dataset` then makes the cut.
+not match it or is of another task, a missing checkpoint of a run that went on, algorithm
+settings edited since the checkpoint: a :class:`~mtasp.errors.UserError` naming the file
+or the key, nothing changed); :func:`cut_goal_dataset` then makes the cut.
 """
 
 from __future__ import annotations
@@ -23,6 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mtasp.atomic import truncate_durably
+from mtasp.config.algorithm import MTASPConfig
+from mtasp.config.base import from_dict, read_file, to_dict
+from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.run.checkpoint import STATE, TrainerState, checkpoint_dir, verify_checkpoint
 from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
@@ -44,15 +48,25 @@ class ResumePoint:
         return self.state.episode
 
 
-def plan_resume(run_dir: Path, task: str) -> ResumePoint:
+# Settings a resume may find changed in config.yaml: they extend or place the run, and shape no
+# saved state. Any other algorithm setting changed since the checkpoint is refused by name.
+RESUMABLE_CHANGES = frozenset({"curriculum.episodes", "curriculum.student_step_budget", "device",
+                               "torch_threads"})
+
+
+def plan_resume(run_dir: Path, config: RunConfig) -> ResumePoint:
     """Check ``run_dir`` against its checkpoint (read-only) and say what a resume keeps."""
     run_dir = Path(run_dir)
+    task = config.task
     manifest = verify_checkpoint(run_dir)
-    if manifest is not None and manifest["task"] != task:
+    if manifest is None:
+        refuse_restart_over(run_dir)
+    elif manifest["task"] != task:
         raise UserError(f"{checkpoint_dir(run_dir)}: a checkpoint of task '{manifest['task']}', but "
                         f"{run_dir / 'config.yaml'} says '{task}'; nothing was changed")
     state = TrainerState()
     if manifest is not None:
+        check_unchanged(run_dir, config)
         document = json.loads((checkpoint_dir(run_dir) / STATE).read_text())
         state = TrainerState(**document["trainer"])
     goals = check_goal_dataset(run_dir / GOALS_FILE, task, state)
@@ -60,6 +74,46 @@ def plan_resume(run_dir: Path, task: str) -> ResumePoint:
     rows = {"metrics": [r for r in read_table(run_dir, "metrics") if _episode(r) <= episode],
             "eval": [r for r in read_table(run_dir, "eval") if _episode(r) < episode]}
     return ResumePoint(state, manifest is not None, goals, rows)
+
+
+def refuse_restart_over(run_dir: Path) -> None:
+    """No checkpoint: a resume would start from episode 0. Refuse it where the run has gone further."""
+    done = len(read_table(run_dir, "metrics"))
+    goals = run_dir / GOALS_FILE
+    registry = run_dir / "registry"
+    versions = sum(1 for _ in registry.glob("*/v*.json")) if registry.is_dir() else 0
+    if done or (goals.exists() and goals.stat().st_size) or versions:
+        raise UserError(f"{checkpoint_dir(run_dir)} is missing, but the run went on ({done} episodes in "
+                        f"metrics.csv, {versions} archived model versions): a resume would start it again "
+                        "from episode 0 and write those episodes twice. Put the checkpoint folder back, or "
+                        "start a new run (another --run-dir, or --overwrite); nothing was changed")
+
+
+def check_unchanged(run_dir: Path, config: RunConfig) -> None:
+    """The algorithm settings of ``config.yaml`` are those the checkpoint was written with."""
+    path = checkpoint_dir(run_dir) / "config.yaml"
+    saved = flatten(to_dict(from_dict(MTASPConfig, read_file(path))))
+    now = flatten(to_dict(config.algorithm()))
+    changed = sorted(key for key in saved.keys() | now.keys()
+                     if saved.get(key) != now.get(key) and key not in RESUMABLE_CHANGES)
+    if changed:
+        listed = "; ".join(f"{key}: {saved.get(key)!r} in the checkpoint, {now.get(key)!r} now"
+                           for key in changed)
+        allowed = ", ".join(sorted(RESUMABLE_CHANGES))
+        raise UserError(f"{run_dir / 'config.yaml'} was edited since the checkpoint ({listed}). A resume "
+                        "continues the run as it was: put the value back, or start a new run with the new "
+                        f"setting (only {allowed} may change); nothing was changed")
+
+
+def flatten(data: dict, prefix: str = "") -> dict[str, object]:
+    """``{"td3": {"tau": 1}}`` -> ``{"td3.tau": 1}``."""
+    flat: dict[str, object] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
 
 
 def _episode(row: dict[str, str]) -> int:

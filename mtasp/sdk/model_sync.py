@@ -17,9 +17,11 @@ import logging
 import struct
 from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from mtasp.config.algorithm import NetworkConfig
+from mtasp.errors import UserError
 from mtasp.learning.policy import Policy
 from mtasp.tasks.base import TaskSpec
 
@@ -80,11 +82,13 @@ async def publish_weights(registry: Any, run_id: str, weights: Mapping[str, byte
 
 
 async def already_published(registry: Any, run_id: str, weights: Mapping[str, bytes],
-                            episode: int) -> set[str]:
+                            episode: int, archive: Path | None = None) -> set[str]:
     """The agents whose latest registry version already holds exactly ``weights`` for ``episode``.
 
     A trainer resumed from a checkpoint whose weights made it to the registry before the
     crash publishes them again only for the agents that lack them (no duplicate versions).
+    A latest version the registry cannot return (damaged in its ``archive``) is a
+    :class:`~mtasp.errors.UserError` naming its files and what to do.
     """
     present = set()
     for agent, data in weights.items():
@@ -94,9 +98,22 @@ async def already_published(registry: Any, run_id: str, weights: Mapping[str, by
         latest = await registry.get_iteration_info(model, -1)
         if latest is None or dict(latest.properties).get("episode") != str(episode):
             continue
-        if same_safetensors(await registry.retrieve_model(model, latest.iteration), data):
+        stored = await registry.retrieve_model(model, latest.iteration)
+        if stored is None:
+            raise UserError(_damaged(model, latest.iteration, archive))
+        if same_safetensors(stored, data):
             present.add(agent)
     return present
+
+
+def _damaged(model: str, version: int, archive: Path | None) -> str:
+    from mtasp.embedded.model_registry.storage import version_stem
+
+    files = f"{archive / model / version_stem(version)}.json and .data" if archive is not None else ""
+    where = (f"its files ({files} with the registry mtasp train starts; another registry's log names them)"
+             if files else "its files from the registry's archive (its log names them)")
+    return (f"the model registry cannot return version {version} of {model}: it is damaged or missing in "
+            f"its archive. Remove {where}, then resume again (the trainer publishes those weights anew)")
 
 
 def same_safetensors(a: bytes, b: bytes) -> bool:

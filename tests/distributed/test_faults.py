@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -129,7 +128,9 @@ def test_a_removed_run_folder_ends_the_run_at_once_naming_the_path(tmp_path: Pat
     run_dir = tmp_path / "run"
     process = start(*RUN, "--run-dir", str(run_dir))
     wait_for_episodes(process, run_dir, 1)
-    shutil.rmtree(run_dir)
+    # Removed from under the run: moved away in one step (an rm -rf races the services' writes,
+    # and they recreate what it has not reached yet).
+    run_dir.rename(tmp_path / "moved-away")
     code, stderr = finish(process, PROMPT_S)
     assert code != 0, stderr
     assert "No such file or directory" in stderr and str(run_dir) in stderr, stderr

@@ -32,6 +32,10 @@ SETTINGS: dict[str, tuple[str, str]] = {
     "port": ("COGMENT_MODEL_REGISTRY_PORT", "9002"),
     "archive_dir": ("COGMENT_MODEL_REGISTRY_ARCHIVE_DIR", ".cogment/model_registry"),
     "cache_max_items": ("COGMENT_MODEL_REGISTRY_VERSION_CACHE_MAX_ITEMS", "100"),
+    # Ours (the official registry bounds its cache by count only): 100 models of 200 MB fit no memory.
+    "cache_max_bytes": ("MTASP_MODEL_REGISTRY_VERSION_CACHE_MAX_BYTES", str(1 << 30)),
+    "archive_keep_last": ("MTASP_MODEL_REGISTRY_ARCHIVE_KEEP_LAST", "0"),
+    "archive_keep_every": ("MTASP_MODEL_REGISTRY_ARCHIVE_KEEP_EVERY", "0"),
     "sent_version_chunk_size": ("COGMENT_MODEL_REGISTRY_SENT_MODEL_VERSION_DATA_CHUNK_SIZE",
                                 str(DEFAULT_SENT_VERSION_CHUNK_SIZE)),
     "grpc_reflection": ("COGMENT_MODEL_REGISTRY_GRPC_REFLECTION", "false"),
@@ -55,6 +59,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cache_max_items", type=int,
                         help=_help("how many versions the memory cache holds before evicting the least"
                                    " recently used; published versions live only there", "cache_max_items"))
+    parser.add_argument("--cache_max_bytes", type=int,
+                        help=_help("how many bytes of version data the memory cache holds before evicting the"
+                                   " least recently used (0: no bound)", "cache_max_bytes"))
+    parser.add_argument("--archive_keep_last", type=int,
+                        help=_help("archive retention: keep the last K archived versions of each model (and"
+                                   " those of --archive_keep_every), remove the others; 0 keeps everything",
+                                   "archive_keep_last"))
+    parser.add_argument("--archive_keep_every", type=int,
+                        help=_help("archive retention: also keep every N-th version (0: none)",
+                                   "archive_keep_every"))
     parser.add_argument("--sent_version_chunk_size", type=int,
                         help=_help(f"the size in bytes of the data chunks sent to clients, at most"
                                    f" {MAX_SENT_VERSION_CHUNK_SIZE}", "sent_version_chunk_size"))
@@ -98,6 +112,9 @@ def options_from_args(args: argparse.Namespace) -> RegistryOptions:
         port=_setting(args, "port", int),
         archive_dir=Path(_setting(args, "archive_dir", str)),
         cache_max_items=_setting(args, "cache_max_items", int),
+        cache_max_bytes=_setting(args, "cache_max_bytes", int),
+        archive_keep_last=_setting(args, "archive_keep_last", int),
+        archive_keep_every=_setting(args, "archive_keep_every", int),
         sent_version_chunk_size=_setting(args, "sent_version_chunk_size", int),
         grpc_reflection=_setting(args, "grpc_reflection", _parse_bool),
     )
@@ -105,6 +122,9 @@ def options_from_args(args: argparse.Namespace) -> RegistryOptions:
         raise UserError(f"--port must be between 0 and 65535, not {options.port}")
     if options.cache_max_items < 1:
         raise UserError(f"--cache_max_items must be at least 1, not {options.cache_max_items}")
+    for flag in ("cache_max_bytes", "archive_keep_last", "archive_keep_every"):
+        if getattr(options, flag) < 0:
+            raise UserError(f"--{flag} must be at least 0, not {getattr(options, flag)}")
     if not 1 <= options.sent_version_chunk_size <= MAX_SENT_VERSION_CHUNK_SIZE:
         raise UserError(f"--sent_version_chunk_size must be between 1 and {MAX_SENT_VERSION_CHUNK_SIZE} bytes"
                         f" (the Cogment SDK receives messages of at most 4 MiB),"

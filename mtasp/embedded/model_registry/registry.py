@@ -92,12 +92,37 @@ class _Model:
         self.changed = asyncio.Event()
 
 
+@dataclass(frozen=True)
+class Retention:
+    """Which archived versions of a model the archive keeps: the last ``keep_last`` and every
+    ``keep_every``-th (by version number); ``keep_last`` 0 keeps everything (the default)."""
+
+    keep_last: int = 0
+    keep_every: int = 0
+
+    def dropped(self, numbers: list[int]) -> list[int]:
+        """The version numbers of ``numbers`` (archived, any order) that are not kept."""
+        if self.keep_last <= 0:
+            return []
+        ordered = sorted(set(numbers))
+        last = set(ordered[-self.keep_last:])
+        return [n for n in ordered
+                if n not in last and not (self.keep_every > 0 and n % self.keep_every == 0)]
+
+    def __str__(self) -> str:
+        every = f" and every {self.keep_every}th" if self.keep_every else ""
+        return f"keeping the last {self.keep_last}{every}" if self.keep_last else "keeping everything"
+
+
 class ModelRegistry:
     """Models, their versions and the rules of the Cogment model registry v2 API."""
 
-    def __init__(self, archive: Archive, cache_max_items: int = 100) -> None:
+    def __init__(self, archive: Archive, cache_max_items: int = 100, cache_max_bytes: int = 0,
+                 retention: Retention | None = None) -> None:
         self._archive = archive
-        self._cache = VersionCache(cache_max_items, on_evict=self._forget_evicted)
+        self._cache = VersionCache(cache_max_items, on_evict=self._forget_evicted,
+                                   max_bytes=cache_max_bytes)
+        self.retention = retention or Retention()
         self._models: dict[str, _Model] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._closed = False
@@ -170,6 +195,7 @@ class ModelRegistry:
             )
             if archived:
                 await asyncio.to_thread(self._archive.save_version, info, data)
+                await self._prune(model, info.version_number)
             else:
                 # Only the counter is written, and not fsynced: a crash of this process keeps it,
                 # so published-only numbers are not handed out twice.
@@ -187,6 +213,18 @@ class ModelRegistry:
         if previous is not None:
             self._cache.unpin((previous.model_id, previous.version_number))
         model.notify()
+
+    async def _prune(self, model: _Model, newest: int) -> None:
+        """Remove the archived versions :attr:`retention` does not keep (the newest always stays)."""
+        archived = [number for number, info in model.versions.items() if info.archived] + [newest]
+        doomed = [model.versions[number] for number in self.retention.dropped(archived)]
+        for info in doomed:
+            await asyncio.to_thread(self._archive.delete_version, info)
+            del model.versions[info.version_number]
+            self._cache.remove((info.model_id, info.version_number))
+        if doomed:
+            log.info("pruned %d archived versions of %r (%s)", len(doomed), model.info.model_id,
+                     self.retention)
 
     def version_info(self, model_id: str, version_number: int) -> VersionInfo:
         """The info of one version (negative numbers count from the latest)."""

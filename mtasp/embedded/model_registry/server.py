@@ -30,6 +30,7 @@ from mtasp.embedded.model_registry.registry import (
     ModelRegistry,
     RegistryClosedError,
     RegistryError,
+    Retention,
     UnknownModelError,
     UnknownVersionError,
 )
@@ -60,6 +61,8 @@ async def _status_on_error(context: grpc.aio.ServicerContext) -> AsyncIterator[N
     try:
         yield
     except RegistryError as error:
+        if isinstance(error, DamagedArchiveError):  # the client may only see "no such version"
+            log.error("%s", error)
         await context.abort(STATUS_CODES[type(error)], str(error))
 
 
@@ -262,6 +265,9 @@ class RegistryOptions:
     port: int = 9002
     archive_dir: Path = Path(".cogment/model_registry")
     cache_max_items: int = 100
+    cache_max_bytes: int = 1 << 30
+    archive_keep_last: int = 0
+    archive_keep_every: int = 0
     sent_version_chunk_size: int = DEFAULT_SENT_VERSION_CHUNK_SIZE
     grpc_reflection: bool = False
 
@@ -288,7 +294,9 @@ async def serve(options: RegistryOptions) -> None:
     Raises :class:`~mtasp.embedded.model_registry.storage.ArchiveError` for an unusable
     archive folder and :class:`OSError` for a port that cannot be bound.
     """
-    registry = ModelRegistry(Archive(options.archive_dir), options.cache_max_items)
+    retention = Retention(options.archive_keep_last, options.archive_keep_every)
+    registry = ModelRegistry(Archive(options.archive_dir), options.cache_max_items, options.cache_max_bytes,
+                             retention)
     await registry.open()
     server = build_server(registry, options)
     port = add_port(server, options.port, option="--port")
@@ -299,8 +307,9 @@ async def serve(options: RegistryOptions) -> None:
         loop.add_signal_handler(sig, stop.set)
     try:
         await server.start()
-        log.info("model registry listening on %s:%d (archive %s, cache of %d versions)",
-                 bind_host(), port, options.archive_dir, options.cache_max_items)
+        log.info("model registry listening on %s:%d (archive %s, %s; cache of %d versions, %d bytes)",
+                 bind_host(), port, options.archive_dir, retention, options.cache_max_items,
+                 options.cache_max_bytes)
         await stop.wait()
         log.info("stopping the model registry")
         registry.close()

@@ -83,8 +83,12 @@ def _dump_json(document: dict[str, Any]) -> bytes:
     return json.dumps(document, indent=1, sort_keys=True).encode("utf-8") + b"\n"
 
 
-def _version_stem(version_number: int) -> str:
+def version_stem(version_number: int) -> str:
+    """The archive's file name of a version, without ``.json`` / ``.data``."""
     return f"v{version_number:09d}"
+
+
+_version_stem = version_stem
 
 
 class Archive:
@@ -219,6 +223,12 @@ class Archive:
             raise ArchiveError(f"{path} is damaged: its size or hash no longer matches its info file")
         return data
 
+    def delete_version(self, info: VersionInfo) -> None:
+        """Remove an archived version: its info file first (a crash leaves orphan data, swept at load)."""
+        stem = self.root / info.model_id / version_stem(info.version_number)
+        Path(f"{stem}.json").unlink(missing_ok=True)
+        Path(f"{stem}.data").unlink(missing_ok=True)
+
     def delete_model(self, model_id: str) -> None:
         """Remove a model's folder; a rename first makes the removal atomic."""
         model_dir = self.root / model_id
@@ -234,17 +244,23 @@ CacheKey = tuple[str, int]  # (model id, version number)
 
 
 class VersionCache:
-    """Version data, least recently used first out, bounded to ``max_items`` unpinned entries.
+    """Version data, least recently used first out, bounded to ``max_items`` unpinned entries
+    and ``max_bytes`` bytes in all (0: no bound on bytes).
 
-    Pinned entries are never evicted (they still count towards ``max_items``, so the cache
-    can exceed the bound by the number of pins). ``on_evict(key)`` is called for every
-    evicted entry, so the owner can forget versions that only lived here.
+    Pinned entries are never evicted (they still count towards both bounds, so the cache
+    can exceed them by the pinned entries). ``on_evict(key)`` is called for every evicted
+    entry, so the owner can forget versions that only lived here.
     """
 
-    def __init__(self, max_items: int, on_evict: Callable[[CacheKey], None] | None = None) -> None:
+    def __init__(self, max_items: int, on_evict: Callable[[CacheKey], None] | None = None,
+                 max_bytes: int = 0) -> None:
         if max_items < 1:
             raise ValueError(f"the version cache needs room for at least 1 item, not {max_items}")
+        if max_bytes < 0:
+            raise ValueError(f"the version cache's byte bound must be >= 0, not {max_bytes}")
         self.max_items = max_items
+        self.max_bytes = max_bytes
+        self.bytes = 0
         self._entries: OrderedDict[CacheKey, bytes] = OrderedDict()
         self._pinned: set[CacheKey] = set()
         self._on_evict = on_evict
@@ -267,7 +283,8 @@ class VersionCache:
         return data
 
     def put(self, key: CacheKey, data: bytes, pinned: bool = False) -> None:
-        """Insert or refresh an entry, then evict unpinned entries beyond the bound."""
+        """Insert or refresh an entry, then evict unpinned entries beyond the bounds."""
+        self.bytes += len(data) - len(self._entries.get(key, b""))
         self._entries[key] = data
         self._entries.move_to_end(key)
         if pinned:
@@ -283,15 +300,21 @@ class VersionCache:
     def remove_model(self, model_id: str) -> None:
         """Drop every entry of a model, without calling ``on_evict``."""
         for key in [key for key in self._entries if key[0] == model_id]:
-            del self._entries[key]
+            self.bytes -= len(self._entries.pop(key))
             self._pinned.discard(key)
 
+    def remove(self, key: CacheKey) -> None:
+        """Drop one entry (a pruned version), without calling ``on_evict``."""
+        if key in self._entries:
+            self.bytes -= len(self._entries.pop(key))
+        self._pinned.discard(key)
+
     def _evict(self) -> None:
-        excess = len(self._entries) - self.max_items
-        if excess <= 0:
-            return
-        victims = [key for key in self._entries if key not in self._pinned][:excess]
-        for key in victims:
-            del self._entries[key]
+        for key in [key for key in self._entries if key not in self._pinned]:
+            over_items = len(self._entries) > self.max_items
+            over_bytes = self.max_bytes > 0 and self.bytes > self.max_bytes
+            if not (over_items or over_bytes):
+                return
+            self.bytes -= len(self._entries.pop(key))
             if self._on_evict is not None:
                 self._on_evict(key)
