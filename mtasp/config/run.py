@@ -124,7 +124,16 @@ class CheckpointConfig(ConfigBase):
     """Store every published weights version in the registry's archive (``RUN/registry``), so a
     restarted registry still has them; off: they live in its memory only."""
 
-    RANGES: ClassVar[dict[str, Range]] = {"every": Range(1, BIG), "buffer_tail": Range(0, BIG)}
+    keep_last_versions: int = 0
+    """Archive retention of the registry ``mtasp train`` starts: keep the last this many archived
+    versions of each model (and those of ``keep_every_version``), remove the others; 0 keeps
+    every version (the default; docs/crash-safety.md)."""
+    keep_every_version: int = 0
+    """With ``keep_last_versions``: also keep every this-many-th version (e.g. 10: v10, v20, ...)."""
+
+    RANGES: ClassVar[dict[str, Range]] = {"every": Range(1, BIG), "buffer_tail": Range(0, BIG),
+                                          "keep_last_versions": Range(0, BIG),
+                                          "keep_every_version": Range(0, BIG)}
 
 
 @dataclass(frozen=True)

@@ -227,7 +227,7 @@ class Stack:
         mtasp = [*python_module("mtasp"), "services"]
         return {
             "model_registry": [*mtasp, "model_registry", "--port", str(port),
-                               "--archive_dir", str(self.run_dir / "registry")],
+                               "--archive_dir", str(self.run_dir / "registry"), *self._retention()],
             "orchestrator": [*mtasp, "orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
                              "--log_level", "warning"],
             "environment": [*python_module("mtasp.app.environment"), "--port", str(port),
@@ -238,6 +238,11 @@ class Stack:
                         "--run-dir", str(self.run_dir), "--run-id", self.run_id, "--model-registry", registry,
                         *(["--resume"] if self.resume else [])],
         }[name]
+
+    def _retention(self) -> list[str]:
+        kept = self.config.checkpoint
+        return ["--archive_keep_last", str(kept.keep_last_versions),
+                "--archive_keep_every", str(kept.keep_every_version)]
 
     def _spawn(self, name: str, argv: list[str], reservation: PortReservation | None = None) -> None:
         """Start service ``name``, handing it its reserved port if it has one (a restart has none)."""
@@ -291,7 +296,10 @@ class Stack:
                 except grpc.FutureTimeoutError:
                     pass
                 if service.process.poll() is not None:
+                    said = service.last_words()  # its own one-line error, if it gave one
                     raise UserError(f"the {service.name} service exited with status "
+                                    f"{service.process.returncode} while starting: {said}" if said else
+                                    f"the {service.name} service exited with status "
                                     f"{service.process.returncode} while starting; its log "
                                     f"({service.log_path}) ends with:\n{service.log_tail()}")
                 if time.monotonic() > deadline:

@@ -368,3 +368,103 @@ def test_a_replay_goals_that_does_not_exist_is_one_line(tmp_path: Path, capsys):
     result = cli(capsys, "train", "--preset", "fetch-reach-quick", "--set", f"replay.goals={missing}",
                  "--run-dir", str(tmp_path / "run"))
     assert_one_line_error(result, f"no goal dataset at {missing}")
+
+
+# --------------------------------------------------------------------------- 9. resume that cannot go on
+
+
+@pytest.mark.slow
+def test_a_resume_that_cannot_go_on_says_why_by_file_or_key_and_changes_nothing(tmp_path: Path):
+    run_dir = tmp_path / "run"
+    process = start(*RUN, "--run-dir", str(run_dir))
+    wait_for_episodes(process, run_dir, 3)
+    process.send_signal(signal.SIGTERM)
+    assert finish(process, PROMPT_S)[0] == 143
+    kept = {name: (run_dir / name).read_bytes() for name in ("metrics.csv", "goals.jsonl", "run.json")}
+
+    def resume() -> subprocess.CompletedProcess:
+        argv = [sys.executable, "-m", "mtasp", "train", "--resume", str(run_dir), "--no-progress"]
+        return subprocess.run(argv, capture_output=True, text=True, cwd=REPO, timeout=240)
+
+    # An edited config.yaml: before the fix, "No such file ...teacher-2.safetensors".
+    config = (run_dir / "config.yaml").read_text()
+    (run_dir / "config.yaml").write_text(config.replace("n_teachers: 2", "n_teachers: 3"))
+    assert_one_line_error(resume(), "was edited since the checkpoint (curriculum.n_teachers: 2 in the "
+                                    "checkpoint, 3 now)", "put the value back")
+    (run_dir / "config.yaml").write_text(config)
+
+    # The checkpoint folder gone: before the fix, a silent restart from episode 0.
+    (run_dir / "checkpoint").rename(tmp_path / "checkpoint")
+    assert_one_line_error(resume(), f"{run_dir / 'checkpoint'} is missing, but the run went on",
+                          "from episode 0", "Put the checkpoint folder back")
+    (tmp_path / "checkpoint").rename(run_dir / "checkpoint")
+    assert {name: (run_dir / name).read_bytes() for name in kept} == kept  # nothing was changed
+
+    # One damaged archived version: before the fix, TypeError on every retry, nothing in the registry log.
+    run_id = json.loads(kept["run.json"])["run_id"]
+    latest = sorted((run_dir / "registry" / f"{run_id}.student").glob("v*.data"))[-1]
+    data = bytearray(latest.read_bytes())
+    data[-8:] = bytes(8 - i for i in range(8))  # same size, other bytes: only the hash tells
+    latest.write_bytes(bytes(data))
+    result = resume()
+    assert_one_line_error(result, f"cannot return version {int(latest.stem[1:])} of {run_id}.student",
+                          str(latest.with_suffix(".json")), "then resume again")
+    assert f"{latest} is damaged" in (run_dir / "logs" / "model_registry.log").read_text()
+
+    # Doing what it says lets the run go on, whole.
+    latest.unlink()
+    latest.with_suffix(".json").unlink()
+    code, stderr = finish(start("--resume", str(run_dir), "--no-progress"), 240)
+    assert code == 0, stderr
+    assert_whole(run_dir)
+
+
+# --------------------------------------------------------------------------- 10. registry bounds
+
+
+@pytest.fixture
+def registry_process(tmp_path: Path):
+    """A model registry with a 3 MB cache and a retention of the last 2 versions and every 5th."""
+    port = free_port()
+    archive = tmp_path / "archive"
+    argv = [str(VENV_BIN / "mtasp"), "services", "model_registry", "--port", str(port), "--archive_dir",
+            str(archive), "--cache_max_bytes", str(3 * 2**20), "--archive_keep_last", "2",
+            "--archive_keep_every", "5"]
+    process = ServiceProcess("registry", argv, tmp_path)
+    try:
+        process.wait_ready(lambda: port_open(port))
+        yield f"grpc://127.0.0.1:{port}", archive, process
+    finally:
+        process.stop()
+
+
+def test_the_registry_cache_is_bounded_by_bytes_and_the_archive_by_its_retention(registry_process):
+    import asyncio
+
+    import cogment
+
+    url, archive, process = registry_process
+    megabyte = 2**20
+
+    async def exercise() -> tuple[list[bool], list[bool]]:
+        from mtasp.spec import cog_settings
+
+        context = cogment.Context(user_id="test", cog_settings=cog_settings)
+        registry = await context.get_model_registry_v2(cogment.Endpoint(url))
+        for i in range(10):  # published (memory only): 10 MB through a 3 MB cache
+            await registry.publish_model("published", bytes([i]) * megabyte, {"i": str(i)})
+        for i in range(12):  # stored (archived): 12 versions, of which v5, v10, v11, v12 are kept
+            await registry.store_model("stored", bytes([i]) * 1000, {"i": str(i)})
+        published = [await registry.retrieve_model("published", v) is not None for v in range(1, 11)]
+        stored = [await registry.retrieve_model("stored", v) is not None for v in range(1, 13)]
+        return published, stored
+
+    published, stored = asyncio.run(exercise())
+    # Before the fix: all 10 published versions stayed (100 items allowed), whatever their size.
+    assert published[-1] and sum(published) <= 3, published
+    assert published == [False] * (10 - sum(published)) + [True] * sum(published)
+    # Before the fix: all 12 archived versions stayed, for ever.
+    assert [v for v, ok in enumerate(stored, start=1) if ok] == [5, 10, 11, 12], stored
+    assert sorted(p.name for p in (archive / "stored").glob("v*")) == [
+        f"v{n:09d}.{kind}" for n in (5, 10, 11, 12) for kind in ("data", "json")]
+    assert process.alive()

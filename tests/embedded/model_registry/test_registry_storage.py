@@ -137,3 +137,26 @@ def test_cache_evicts_least_recently_used_unpinned_entries() -> None:
     assert len(evicted) == 3
     with pytest.raises(ValueError, match="at least 1"):
         VersionCache(0)
+
+
+def test_cache_is_bounded_by_bytes_too_except_for_pinned_entries():
+    evicted: list = []
+    cache = VersionCache(100, on_evict=evicted.append, max_bytes=250)
+    for i in range(5):
+        cache.put(("m", i), b"x" * 100)
+    assert sorted(cache.keys()) == [("m", 3), ("m", 4)] and cache.bytes == 200
+    assert evicted == [("m", 0), ("m", 1), ("m", 2)]
+    cache.put(("p", 1), b"y" * 400, pinned=True)  # pinned: kept over the bound, the others go
+    assert list(cache.keys()) == [("p", 1)] and cache.bytes == 400
+    cache.put(("p", 1), b"y" * 10, pinned=True)  # a refresh counts its new size only
+    assert cache.bytes == 10
+    cache.remove(("p", 1))
+    assert cache.bytes == 0 and len(cache) == 0
+
+
+def test_retention_keeps_the_last_k_and_every_nth_and_by_default_everything():
+    from mtasp.embedded.model_registry.registry import Retention
+
+    assert Retention().dropped(list(range(1, 50))) == []
+    assert Retention(2, 5).dropped(list(range(1, 13))) == [1, 2, 3, 4, 6, 7, 8, 9]
+    assert Retention(3).dropped([4, 1, 3, 2]) == [1]
