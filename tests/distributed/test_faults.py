@@ -157,6 +157,8 @@ def test_overwrite_refuses_a_live_run_naming_its_trainer_and_takes_over_a_stale_
     first.kill()
     first.communicate()
     wait_until(lambda: not Path(f"/proc/{trainer}").exists() or _zombie(trainer), 30, "the trainer to die")
+    left = (run_dir / ".trainer.lock").read_text()
+    assert left.strip() == str(trainer), left
     code, stderr = finish(start(*RUN, "--run-dir", str(run_dir), "--overwrite"), 180)
     assert code == 0, stderr
     assert f"was left by process {trainer}, which is no longer running" in stderr, stderr
