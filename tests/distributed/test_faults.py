@@ -14,6 +14,9 @@ docs/crash-safety.md.
 8. a ``--run-dir`` that is a file or cannot be made, a ``replay.goals`` that is not a goal dataset;
 9. a resume whose checkpoint is gone, whose registry archive is damaged, whose config was edited;
 10. the registry's cache bounded by bytes, its archive pruned by a retention option.
+
+(6, a status file that blocks the orchestrator's shutdown, is the named-pipe work of the
+Cogment fidelity issue and is tested with it.)
 """
 
 from __future__ import annotations
