@@ -146,7 +146,8 @@ def test_a_removed_run_folder_ends_the_run_at_once_naming_the_path(tmp_path: Pat
 @pytest.mark.slow
 def test_overwrite_refuses_a_live_run_naming_its_trainer_and_takes_over_a_stale_lock(tmp_path: Path):
     run_dir = tmp_path / "run"
-    first = start(*RUN, "--run-dir", str(run_dir))
+    # Long enough to be still going whatever the load: it is killed, not finished.
+    first = start(*RUN, "--set", "curriculum.episodes=1000", "--run-dir", str(run_dir))
     wait_for_episodes(first, run_dir, 1)
     trainer = service_pid(run_dir, "datalog")
     refused = subprocess.run([sys.executable, "-m", "mtasp", "train", *RUN, "--run-dir", str(run_dir),
@@ -207,6 +208,11 @@ def test_every_service_is_started_so_that_the_working_directory_is_not_on_its_pa
     for name in ("model_registry", "orchestrator", "environment", "actors", "datalog"):
         argv = stack._argv(name, 1234)
         assert argv[:3] == [sys.executable, "-P", "-m"], argv
+    from mtasp.config.run import CheckpointConfig
+
+    retention = CheckpointConfig(keep_last_versions=3, keep_every_version=10)
+    kept = Stack(RunConfig(checkpoint=retention), tmp_path, "r1")
+    assert kept._argv("model_registry", 1)[-4:] == ["--archive_keep_last", "3", "--archive_keep_every", "10"]
     compose = (REPO / "docker-compose.yaml").read_text()
     assert "- python\n      - -m" not in compose and '"python", "-m"' not in compose
 
