@@ -1,5 +1,7 @@
 """Errors that are the user's to fix: the CLI prints them in one line, without a traceback."""
 
+import os
+
 
 class UserError(Exception):
     """A bad config, a bad endpoint, a missing run folder...: the message says what and where."""
@@ -15,8 +17,6 @@ def tell_parent(message: str) -> None:
     ``MTASP_ERROR_FD``) and reads it when the service dies: the cause reaches the user even
     when the service's log cannot be written (a full disk) or is interleaved with tracebacks.
     """
-    import os
-
     fd = os.environ.get(ERROR_FD_VARIABLE, "")
     if not fd.isdigit():
         return

@@ -76,7 +76,7 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
         await publish_report(registry, args.run_id, trial_report)
 
     core = TrainerCore(config, args.run_dir, publish, report=report, resume=args.resume, run_id=args.run_id)
-    fatal = FatalError(core, args.run_dir)
+    fatal = StopOnError(core, args.run_dir)
     service = TrainerService(core, on_fatal=fatal.stop_run)
     service.register(context)
 
@@ -105,7 +105,7 @@ def describe(error: BaseException) -> str:
     return " ".join(f"{type(error).__name__}: {error}".split())
 
 
-class FatalError:
+class StopOnError:
     """The first error that stops the trainer: announced to the launcher at once, then the trainer stops.
 
     The announcement is not archived (it may be the disk that failed) and names the cause,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import fcntl
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,7 +58,7 @@ def probe(run_dir: Path) -> LockState | None:
         os.close(fd)
 
 
-def check_not_running(run_dir: Path, action: str, note=None) -> None:
+def check_not_running(run_dir: Path, action: str, note: Callable[[str], None] | None = None) -> None:
     """Refuse ``action`` (e.g. ``--overwrite``) on a run folder a live trainer holds; report a stale lock.
 
     ``note`` prints the stale-lock notice (default: nothing is printed).
