@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import errno
 import hashlib
 import logging
 import signal
@@ -64,6 +65,10 @@ async def _status_on_error(context: grpc.aio.ServicerContext) -> AsyncIterator[N
         if isinstance(error, DamagedArchiveError):  # the client may only see "no such version"
             log.error("%s", error)
         await context.abort(STATUS_CODES[type(error)], str(error))
+    except OSError as error:  # the archive's disk is full, or its folder gone: say so, naming the file
+        log.error("archive failed: %s", error)
+        code = grpc.StatusCode.RESOURCE_EXHAUSTED if error.errno == errno.ENOSPC else grpc.StatusCode.INTERNAL
+        await context.abort(code, f"the model registry's archive failed: {error}")
 
 
 def _parse_handle(handle: str, name: str) -> int:
