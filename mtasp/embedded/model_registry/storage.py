@@ -88,9 +88,6 @@ def version_stem(version_number: int) -> str:
     return f"v{version_number:09d}"
 
 
-_version_stem = version_stem
-
-
 class Archive:
     """The archived models and versions under one folder (see the package docstring)."""
 
@@ -141,7 +138,7 @@ class Archive:
                 version = self._load_version(model_id, entry)
                 if version is not None:
                     versions.append(version)
-        self._sweep_orphan_data(model_dir, {_version_stem(v.version_number) for v in versions})
+        self._sweep_orphan_data(model_dir, {version_stem(v.version_number) for v in versions})
         last = max([int(document.get("last_version_number", 0))] + [v.version_number for v in versions])
         return LoadedModel(ModelInfo(model_id, dict(document.get("user_data", {}))), last, versions)
 
@@ -202,7 +199,7 @@ class Archive:
     def save_version(self, info: VersionInfo, data: bytes) -> None:
         """Store an archived version: its data first, then its info file, which commits it."""
         model_dir = self.root / info.model_id
-        stem = _version_stem(info.version_number)
+        stem = version_stem(info.version_number)
         atomic_write(model_dir / f"{stem}.data", data)
         document = {
             "format": ARCHIVE_FORMAT,
@@ -217,7 +214,7 @@ class Archive:
 
     def read_version_data(self, info: VersionInfo) -> bytes:
         """Read an archived version's data, checking it against its recorded size and hash."""
-        path = self.root / info.model_id / f"{_version_stem(info.version_number)}.data"
+        path = self.root / info.model_id / f"{version_stem(info.version_number)}.data"
         data = path.read_bytes()
         if len(data) != info.data_size or compute_data_hash(data) != info.data_hash:
             raise ArchiveError(f"{path} is damaged: its size or hash no longer matches its info file")
