@@ -302,7 +302,8 @@ def test_sigterm_stops_mtasp_train_cleanly_and_the_resumed_run_carries_the_stats
     before = json.loads((run_dir / "launcher_stats.json").read_text())
     assert before["interrupted"] and before["trials_lost"] >= 1 and before["sessions"] == 1, before
     trained = json.loads((run_dir / "trainer_stats.json").read_text())
-    assert trained["trials_lost"] == before["trials_lost"], (trained, before)
+    # The trainer also counts the trials the interrupted launcher hard-terminated.
+    assert trained["trials_lost"] >= before["trials_lost"], (trained, before)
 
     code, stderr = finish(start("--resume", str(run_dir), "--no-progress"), 180)
     assert code == 0, stderr
