@@ -147,7 +147,7 @@ def main() -> int:
     logs = Path(tempfile.mkdtemp(prefix="soak-"))
     processes, urls = start_services(logs)
     try:
-        app, orchestrator, registry = processes
+        _, orchestrator, registry = processes
         trials = asyncio.run(soak_trials(urls["orchestrator"], urls["app"], args, orchestrator.pid))
         cycles = asyncio.run(soak_registry(urls["registry"], args, registry.pid))
         alive = {process.name: process.alive() for process in processes}

@@ -97,7 +97,8 @@ class LaunchStats:
         stats = cls(**{key: data[key] for key in (
             "trials_started", "trials_ended", "samples", "episodes", "intern_slots", "first_intern_episode",
             "wall_s", "trials_lost", "retries") if key in data})
-        stats.by_mode, stats.trial_s = Counter(data.get("by_mode", {})), Counter(data.get("trial_s", {}))
+        stats.by_mode = Counter(data.get("by_mode", {}))
+        stats.trial_s = defaultdict(float, data.get("trial_s", {}))
         stats.lost = list(data.get("lost", []))
         stats.sessions = int(data.get("sessions", 1))
         return stats

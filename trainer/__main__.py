@@ -90,7 +90,7 @@ async def serve(args: argparse.Namespace, config: RunConfig) -> None:
     finally:
         try:
             await core.close()
-        except Exception:  # noqa: BLE001 - after a fatal error, its cause is what the user must read
+        except Exception:  # after a fatal error, its cause is what the user must read
             if not fatal.reason:
                 raise
             log.exception("could not write the final stats and plot after the error")
@@ -127,7 +127,7 @@ class StopOnError:
                        f"run from its last checkpoint with: mtasp train --resume {self.run_dir}")
         try:
             await asyncio.wait_for(self.core.announce_error(self.reason), FATAL_ANNOUNCE_S)
-        except Exception:  # noqa: BLE001 - the trainer stops anyway; its exit is the signal then
+        except Exception:  # the trainer stops anyway; its exit is the signal then
             log.exception("could not announce the error")
             self._stopped.set()
             return

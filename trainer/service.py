@@ -42,7 +42,7 @@ class TrainerService:
         self._idle.clear()
         try:
             await self._consume(session)
-        except Exception as error:  # noqa: BLE001 - every cause must end the run, loudly
+        except Exception as error:  # every cause must end the run, loudly
             log.exception("trial %s: the trainer cannot go on", session.trial_id)
             await self.on_fatal(error)
         finally:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import difflib
-import functools
 import inspect
 import itertools
 import json
@@ -111,11 +110,15 @@ class ConfigBase:
         raise ConfigError(f"{field_name}: {message}")
 
 
-@functools.cache
-def _numeric_fields(cls: type) -> tuple[str, ...]:
+_NUMERIC_FIELDS: dict[type, tuple[str, ...]] = {}  # class -> its numeric fields (hints are slow to read)
+
+
+def _numeric_fields(cls: type[ConfigBase]) -> tuple[str, ...]:
     """The fields of ``cls`` whose annotation holds an int or a float (bools excluded)."""
-    hints = typing.get_type_hints(cls)
-    return tuple(f.name for f in dataclasses.fields(cls) if _holds_number(hints[f.name]))
+    if cls not in _NUMERIC_FIELDS:
+        hints = typing.get_type_hints(cls)
+        _NUMERIC_FIELDS[cls] = tuple(f.name for f in dataclasses.fields(cls) if _holds_number(hints[f.name]))
+    return _NUMERIC_FIELDS[cls]
 
 
 def _holds_number(annotation: Any) -> bool:

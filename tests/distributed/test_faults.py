@@ -57,7 +57,8 @@ def cli(capsys, *argv: str) -> subprocess.CompletedProcess:
 def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
     assert result.returncode == 2, result.stderr
     lines = [line for line in result.stderr.strip().splitlines() if "error:" in line]
-    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
     for fragment in fragments:
         assert fragment in lines[0], lines[0]
 
@@ -117,8 +118,10 @@ def test_a_full_disk_ends_the_run_at_once_naming_the_cause_and_resume_works(smal
     filler = fill(small_disk)
     code, stderr = finish(process, PROMPT_S)  # before the fix: a silent wait of publish_timeout_s
     assert code == 3, stderr
-    assert "No space left on device" in stderr and str(run_dir) in stderr, stderr
-    assert f"mtasp train --resume {run_dir}" in stderr and "Traceback" not in stderr, stderr
+    assert "No space left on device" in stderr, stderr
+    assert str(run_dir) in stderr, stderr
+    assert f"mtasp train --resume {run_dir}" in stderr, stderr
+    assert "Traceback" not in stderr, stderr
 
     filler.unlink()
     code, stderr = finish(start("--resume", str(run_dir), "--no-progress"), 180)
@@ -136,8 +139,10 @@ def test_a_removed_run_folder_ends_the_run_at_once_naming_the_path(tmp_path: Pat
     run_dir.rename(tmp_path / "moved-away")
     code, stderr = finish(process, PROMPT_S)
     assert code != 0, stderr
-    assert "No such file or directory" in stderr and str(run_dir) in stderr, stderr
-    assert "the trainer stopped" in stderr and "Traceback" not in stderr, stderr
+    assert "No such file or directory" in stderr, stderr
+    assert str(run_dir) in stderr, stderr
+    assert "the trainer stopped" in stderr, stderr
+    assert "Traceback" not in stderr, stderr
 
 
 # --------------------------------------------------------------------------- 2. --overwrite of a live run
@@ -154,7 +159,8 @@ def test_overwrite_refuses_a_live_run_naming_its_trainer_and_takes_over_a_stale_
                               "--overwrite"], capture_output=True, text=True, cwd=REPO, timeout=60)
     assert_one_line_error(refused, f"{run_dir} is in use: process {trainer} holds", "--overwrite")
     # Nothing of the first run was touched: it goes on.
-    assert first.poll() is None and (run_dir / "config.yaml").is_file()
+    assert first.poll() is None
+    assert (run_dir / "config.yaml").is_file()
     wait_for_episodes(first, run_dir, 2)
 
     # kill -9 of the first run: its trainer dies with it, and its lock file names a dead process.
@@ -214,7 +220,8 @@ def test_every_service_is_started_so_that_the_working_directory_is_not_on_its_pa
     kept = Stack(RunConfig(checkpoint=retention), tmp_path, "r1")
     assert kept._argv("model_registry", 1)[-4:] == ["--archive_keep_last", "3", "--archive_keep_every", "10"]
     compose = (REPO / "docker-compose.yaml").read_text()
-    assert "- python\n      - -m" not in compose and '"python", "-m"' not in compose
+    assert "- python\n      - -m" not in compose
+    assert '"python", "-m"' not in compose
 
 
 # --------------------------------------------------------------------------- 4. a port that is taken
@@ -238,8 +245,10 @@ def test_two_orchestrators_on_one_port_the_second_is_refused_naming_the_port_and
         log = second.log_text()
         assert code == 2, log
         assert f"cannot serve on 127.0.0.1:{port}: the port is taken" in log, log
-        assert "choose another with --lifecycle_port" in log and "Traceback" not in log, log
-        assert first.alive() and port_open(port)
+        assert "choose another with --lifecycle_port" in log, log
+        assert "Traceback" not in log, log
+        assert first.alive()
+        assert port_open(port)
     finally:
         first.stop()
 
@@ -256,7 +265,8 @@ def test_two_sdk_services_on_one_port_the_second_is_refused(tmp_path: Path, serv
         code = second.wait_exit(60)
         log = second.log_text()
         assert code == 2, log
-        assert f"cannot serve on 127.0.0.1:{port}: the port is taken" in log and "with --port" in log, log
+        assert f"cannot serve on 127.0.0.1:{port}: the port is taken" in log, log
+        assert "with --port" in log, log
         assert first.alive()
     finally:
         first.stop()
@@ -275,7 +285,8 @@ def test_two_registries_on_one_port_the_second_is_refused(tmp_path: Path):
         first.wait_ready(lambda: port_open(port))
         second = registry("second")
         assert second.wait_exit(60) == 2
-        assert f"cannot serve on 127.0.0.1:{port}" in second.log_text() and "--port" in second.log_text()
+        assert f"cannot serve on 127.0.0.1:{port}" in second.log_text()
+        assert "--port" in second.log_text()
     finally:
         first.stop()
 
@@ -298,9 +309,12 @@ def test_sigterm_stops_mtasp_train_cleanly_and_the_resumed_run_carries_the_stats
     assert "mtasp train: stopped by SIGTERM" in stderr, stderr
     assert f"continue it with: mtasp train --resume {run_dir}" in stderr, stderr
     assert "warning: the datalog service exited" not in stderr, stderr  # stopped, not killed
-    assert (run_dir / "plot.png").is_file() and (run_dir / "trainer_stats.json").is_file()
+    assert (run_dir / "plot.png").is_file()
+    assert (run_dir / "trainer_stats.json").is_file()
     before = json.loads((run_dir / "launcher_stats.json").read_text())
-    assert before["interrupted"] and before["trials_lost"] >= 1 and before["sessions"] == 1, before
+    assert before["interrupted"], before
+    assert before["trials_lost"] >= 1, before
+    assert before["sessions"] == 1, before
     trained = json.loads((run_dir / "trainer_stats.json").read_text())
     # The trainer also counts the trials the interrupted launcher hard-terminated.
     assert trained["trials_lost"] >= before["trials_lost"], (trained, before)
@@ -309,9 +323,12 @@ def test_sigterm_stops_mtasp_train_cleanly_and_the_resumed_run_carries_the_stats
     assert code == 0, stderr
     after = json.loads((run_dir / "launcher_stats.json").read_text())
     # Before the fix the resumed launcher started from zero: trials_lost 0, its own trials only.
-    assert after["sessions"] == 2 and not after["interrupted"]
-    assert after["trials_lost"] == before["trials_lost"] and after["lost"] == before["lost"], after
-    assert after["trials_started"] > before["trials_started"] and after["wall_s"] > before["wall_s"]
+    assert after["sessions"] == 2
+    assert not after["interrupted"]
+    assert after["trials_lost"] == before["trials_lost"], after
+    assert after["lost"] == before["lost"], after
+    assert after["trials_started"] > before["trials_started"]
+    assert after["wall_s"] > before["wall_s"]
     assert after["episodes"] == EPISODES
     assert json.loads((run_dir / "trainer_stats.json").read_text())["trials_lost"] >= 1
     assert_whole(run_dir)
@@ -473,7 +490,8 @@ def test_the_registry_cache_is_bounded_by_bytes_and_the_archive_by_its_retention
 
     published, stored = asyncio.run(exercise())
     # Before the fix: all 10 published versions stayed (100 items allowed), whatever their size.
-    assert published[-1] and sum(published) <= 3, published
+    assert published[-1], published
+    assert sum(published) <= 3, published
     assert published == [False] * (10 - sum(published)) + [True] * sum(published)
     # Before the fix: all 12 archived versions stayed, for ever.
     assert [v for v, ok in enumerate(stored, start=1) if ok] == [5, 10, 11, 12], stored

@@ -116,7 +116,7 @@ def test_every_config_field_is_read() -> None:
 
 # --------------------------------------------------------------------------- ranges (issue 15, defect 7)
 
-def _numeric_leaves(cls: type = None, prefix: str = "") -> list[tuple[str, type]]:
+def _numeric_leaves(cls: type | None = None, prefix: str = "") -> list[tuple[str, type]]:
     """(dotted path, scalar type) of every numeric leaf of RunConfig (tuples: their item type)."""
     import typing
 
@@ -174,7 +174,8 @@ def test_every_numeric_field_has_a_range_both_ways(path: str, kind: type, sign: 
     with pytest.raises(ConfigError) as error:
         load_run_config(None, None, [_as_override(path, kind, str(absurd))])
     assert str(error.value).startswith(path), error.value
-    assert "must be in " in str(error.value) and f"got {absurd}" in str(error.value), error.value
+    assert "must be in " in str(error.value), error.value
+    assert f"got {absurd}" in str(error.value), error.value
 
 
 def test_the_issue_examples_are_refused_by_name() -> None:
@@ -196,7 +197,7 @@ def test_a_numeric_field_without_a_range_is_a_programming_error() -> None:
         ratio: float = 0.5
         RANGES: ClassVar[dict[str, Range]] = {"count": Range(0, 9)}
 
-    with pytest.raises(TypeError, match="Forgetful.ratio: a numeric config field needs a Range"):
+    with pytest.raises(TypeError, match=r"Forgetful\.ratio: a numeric config field needs a Range"):
         Forgetful()
     assert Range(0, 1, low_open=True).problem(0.0) == "must be in (0, 1], got 0.0"
     assert Range(0, 1).problem(float("nan")) == "must be a finite number, got nan"

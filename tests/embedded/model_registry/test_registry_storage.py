@@ -144,14 +144,17 @@ def test_cache_is_bounded_by_bytes_too_except_for_pinned_entries():
     cache = VersionCache(100, on_evict=evicted.append, max_bytes=250)
     for i in range(5):
         cache.put(("m", i), b"x" * 100)
-    assert sorted(cache.keys()) == [("m", 3), ("m", 4)] and cache.bytes == 200
+    assert sorted(cache.keys()) == [("m", 3), ("m", 4)]
+    assert cache.bytes == 200
     assert evicted == [("m", 0), ("m", 1), ("m", 2)]
     cache.put(("p", 1), b"y" * 400, pinned=True)  # pinned: kept over the bound, the others go
-    assert list(cache.keys()) == [("p", 1)] and cache.bytes == 400
+    assert list(cache.keys()) == [("p", 1)]
+    assert cache.bytes == 400
     cache.put(("p", 1), b"y" * 10, pinned=True)  # a refresh counts its new size only
     assert cache.bytes == 10
     cache.remove(("p", 1))
-    assert cache.bytes == 0 and len(cache) == 0
+    assert cache.bytes == 0
+    assert len(cache) == 0
 
 
 def test_retention_keeps_the_last_k_and_every_nth_and_by_default_everything():
