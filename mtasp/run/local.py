@@ -65,7 +65,7 @@ class LocalRunFolder:
                  tensorboard: bool = True) -> None:
         self.run_dir, self.config, self.task = Path(run_dir), config, task
         # Check a resumed folder against its checkpoint before anything is written to it.
-        self.point = plan_resume(self.run_dir, config.task) if resume else None
+        self.point = plan_resume(self.run_dir, config) if resume else None
         self.checkpoint: CheckpointConfig = getattr(config, "checkpoint", CheckpointConfig())
         self.tensorboard = tensorboard
         self._teacher_goals: dict[int, list[np.ndarray]] = defaultdict(list)

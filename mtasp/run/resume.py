@@ -54,7 +54,7 @@ RESUMABLE_CHANGES = frozenset({"curriculum.episodes", "curriculum.student_step_b
                                "torch_threads"})
 
 
-def plan_resume(run_dir: Path, config: RunConfig) -> ResumePoint:
+def plan_resume(run_dir: Path, config: MTASPConfig) -> ResumePoint:
     """Check ``run_dir`` against its checkpoint (read-only) and say what a resume keeps."""
     run_dir = Path(run_dir)
     task = config.task
@@ -89,11 +89,11 @@ def refuse_restart_over(run_dir: Path) -> None:
                         "start a new run (another --run-dir, or --overwrite); nothing was changed")
 
 
-def check_unchanged(run_dir: Path, config: RunConfig) -> None:
+def check_unchanged(run_dir: Path, config: MTASPConfig) -> None:
     """The algorithm settings of ``config.yaml`` are those the checkpoint was written with."""
     path = checkpoint_dir(run_dir) / "config.yaml"
     saved = flatten(to_dict(from_dict(MTASPConfig, read_file(path))))
-    now = flatten(to_dict(config.algorithm()))
+    now = flatten(to_dict(config.algorithm() if isinstance(config, RunConfig) else config))
     changed = sorted(key for key in saved.keys() | now.keys()
                      if saved.get(key) != now.get(key) and key not in RESUMABLE_CHANGES)
     if changed:
