@@ -26,9 +26,9 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
-from mtasp.config.base import ConfigBase, ConfigError, from_dict, read_file
+from mtasp.config.base import ConfigBase, ConfigError, Range, from_dict, read_file
 from mtasp.config.run import RunConfig, load_run_config
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -49,6 +49,8 @@ class GridConfig(ConfigBase):
     """An offline intern: a fresh student trained on this (earlier) config's goal dataset, same seed."""
     set: tuple[str, ...] = ()
     """Overrides of this config alone (after the spec's)."""
+
+    RANGES: ClassVar[dict[str, Range]] = {"teachers": Range(0, 1024)}
 
     def validate(self) -> None:
         if not _NAME.match(self.name):
@@ -87,6 +89,10 @@ class ExperimentSpec(ConfigBase):
     """Seeds hyper-parameters may have been tuned on: recorded here, never among ``seeds``."""
     configs: tuple[GridConfig, ...] = ()
     """The grid."""
+
+    RANGES: ClassVar[dict[str, Range]] = {
+        "goals_per_episode": Range(1, 100_000), "seeds": Range(0, 2**32 - 1),
+        "tuning_seeds": Range(0, 2**32 - 1)}
 
     def validate(self) -> None:
         if not _NAME.match(self.name):
