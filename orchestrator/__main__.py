@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         launcher = Launcher(config, args.run_id, endpoints, progress=not args.no_progress,
                             run_dir=args.run_dir)
         launcher.stats = previous_stats(args.run_dir / STATS_FILE)
-    except UserError as error:  # e.g. a replay.goals that is not a goal dataset
+    except UserError as error:  # e.g. an offline.goals that is not a goal dataset
         print(f"launcher: error: {error}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c)

@@ -80,10 +80,10 @@ def run(args: argparse.Namespace) -> int:
     if config.curriculum.mode != "teachers" and not config.offline.goals:
         raise UserError("curriculum.mode: the distributed service runs MT-ASP ('teachers'); run the "
                         "no-curriculum baseline in process (mtasp local --baseline no_curriculum)")
-    if config.replay.goals:
-        from mtasp.intern.offline import load_replay
+    if config.offline.goals:
+        from mtasp.intern.offline import load_recorded_goals
 
-        load_replay(config)  # a replay.goals that is not a goal dataset fails here, before anything starts
+        load_recorded_goals(config)  # a bad offline.goals fails here, before anything starts
     run_id = args.run_id or new_run_id()
     prepare_run_dir(args.run_dir, args.overwrite)
     write_run_files(args.run_dir, config, run_id)

@@ -11,7 +11,7 @@ docs/crash-safety.md.
 4. two orchestrators (and two SDK services, two registries) on one port;
 5. SIGTERM to ``mtasp train`` (and 11: the stats carry across the resume that follows);
 7. non-finite and absurd config values;
-8. a ``--run-dir`` that is a file or cannot be made, a ``replay.goals`` that is not a goal dataset;
+8. a ``--run-dir`` that is a file or cannot be made, a ``offline.goals`` that is not a goal dataset;
 9. a resume whose checkpoint is gone, whose registry archive is damaged, whose config was edited;
 10. the registry's cache bounded by bytes, its archive pruned by a retention option.
 
@@ -381,20 +381,20 @@ def test_a_run_dir_that_is_a_file_or_cannot_be_made_is_one_line(tmp_path: Path, 
 
 
 @pytest.mark.parametrize("content", [b"\x89PNG\r\n\x1a\n\x00\xff\xfe binary\n", b"hello\nworld\n", b""])
-def test_a_replay_goals_that_is_not_a_goal_dataset_is_one_line_before_anything_starts(
+def test_an_offline_goals_that_is_not_a_goal_dataset_is_one_line_before_anything_starts(
         tmp_path: Path, capsys, content: bytes):
     goals = tmp_path / "goals.jsonl"
     goals.write_bytes(content)
     run_dir = tmp_path / "run"
-    result = cli(capsys, "train", "--preset", "fetch-reach-quick", "--set", f"replay.goals={goals}",
+    result = cli(capsys, "train", "--preset", "fetch-reach-quick", "--set", f"offline.goals={goals}",
                  "--run-dir", str(run_dir))
     assert_one_line_error(result, str(goals))
     assert not run_dir.exists()
 
 
-def test_a_replay_goals_that_does_not_exist_is_one_line(tmp_path: Path, capsys):
+def test_an_offline_goals_that_does_not_exist_is_one_line(tmp_path: Path, capsys):
     missing = tmp_path / "nowhere" / "goals.jsonl"
-    result = cli(capsys, "train", "--preset", "fetch-reach-quick", "--set", f"replay.goals={missing}",
+    result = cli(capsys, "train", "--preset", "fetch-reach-quick", "--set", f"offline.goals={missing}",
                  "--run-dir", str(tmp_path / "run"))
     assert_one_line_error(result, f"no goal dataset at {missing}")
 

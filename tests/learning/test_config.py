@@ -151,7 +151,7 @@ def _as_override(path: str, kind: type, text: str) -> str:
 def test_the_generic_checks_cover_every_numeric_field() -> None:
     paths = {path for path, _ in NUMERIC}
     assert {"seed", "td3.actor_lr", "curriculum.alpha", "launcher.trial_timeout_s",
-            "network.hidden_sizes", "curriculum.beta", "checkpoint.replay_last"} <= paths
+            "network.hidden_sizes", "curriculum.beta", "checkpoint.buffer_tail"} <= paths
     assert len(paths) >= 50
 
 
