@@ -78,11 +78,12 @@ def plan_resume(run_dir: Path, config: MTASPConfig) -> ResumePoint:
 
 def refuse_restart_over(run_dir: Path) -> None:
     """No checkpoint: a resume would start from episode 0. Refuse it where the run has gone further."""
+    # Goals alone may be an episode 0 that never reached its first checkpoint (mtasp local
+    # checkpoints after episode 1): they are cut, and the restart is the resume.
     done = len(read_table(run_dir, "metrics"))
-    goals = run_dir / GOALS_FILE
     registry = run_dir / "registry"
     versions = sum(1 for _ in registry.glob("*/v*.json")) if registry.is_dir() else 0
-    if done or (goals.exists() and goals.stat().st_size) or versions:
+    if done or versions:
         raise UserError(f"{checkpoint_dir(run_dir)} is missing, but the run went on ({done} episodes in "
                         f"metrics.csv, {versions} archived model versions): a resume would start it again "
                         "from episode 0 and write those episodes twice. Put the checkpoint folder back, or "

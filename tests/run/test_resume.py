@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -75,7 +76,7 @@ def test_a_dataset_that_does_not_match_the_checkpoint_is_named_and_left_alone(tm
 
 def test_without_a_checkpoint_a_resume_starts_at_episode_0_and_keeps_nothing(tmp_path: Path):
     goals_file(tmp_path, 2)  # goals of an episode 0 that never reached its checkpoint
-    point = plan_resume(tmp_path, TASK)
+    point = plan_resume(tmp_path, _config())
     assert (point.episode, point.has_checkpoint, point.goals) == (0, False, [])
 
 
@@ -89,7 +90,7 @@ def test_a_checkpoint_keeps_the_metrics_of_its_episodes_and_the_evaluations_befo
     for episode in (0, 2):     # the round at 2 runs again, on the same weights
         metrics.add("eval", {"episode": episode, "success_rate": 0.5})
     metrics.close()
-    point = plan_resume(tmp_path, config.task)
+    point = plan_resume(tmp_path, config)
     assert point.has_checkpoint
     assert point.episode == 2
     assert [r.trial for r in point.goals] == ["t0", "t1", "t2"]
@@ -102,4 +103,22 @@ def test_a_checkpoint_of_another_task_is_refused(tmp_path: Path):
     save_checkpoint(tmp_path, _filled_learner(config), TrainerState(episode=1), buffer_tail=100)
     with pytest.raises(UserError, match=r"a checkpoint of task 'fetch-reach', but .*config.yaml says "
                                         r"'driving-block'"):
-        plan_resume(tmp_path, "driving-block")
+        plan_resume(tmp_path, dataclasses.replace(config, task="driving-block"))
+
+
+def test_a_run_that_went_on_without_its_checkpoint_is_not_restarted_silently(tmp_path: Path):
+    metrics = MetricsLog(tmp_path, tensorboard=False)
+    metrics.add("metrics", {"episode": 1, "coverage": 0.1})
+    metrics.close()
+    with pytest.raises(UserError, match=r"checkpoint is missing, but the run went on \(1 episodes"):
+        plan_resume(tmp_path, _config())
+
+
+def test_an_algorithm_setting_edited_since_the_checkpoint_is_named_and_episodes_may_grow(tmp_path: Path):
+    config = _config()
+    save_checkpoint(tmp_path, _filled_learner(config), TrainerState(episode=1), buffer_tail=100)
+    edited = dataclasses.replace(config, td3=dataclasses.replace(config.td3, tau=0.5))
+    with pytest.raises(UserError, match=r"td3\.tau: 0\.05 in the checkpoint, 0\.5 now"):
+        plan_resume(tmp_path, edited)
+    longer = dataclasses.replace(config, curriculum=dataclasses.replace(config.curriculum, episodes=999))
+    assert plan_resume(tmp_path, longer).episode == 1
