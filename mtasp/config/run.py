@@ -145,11 +145,7 @@ class FiguresConfig(ConfigBase):
     recent_goals: int = 200
     """How many of each teacher's newest valid goals the "teacher goals" picture shows."""
 
-    def validate(self) -> None:
-        if self.every < 0:
-            self.fail("every", f"must be >= 0, got {self.every}")
-        if self.recent_goals < 1:
-            self.fail("recent_goals", f"must be >= 1, got {self.recent_goals}")
+    RANGES: ClassVar[dict[str, Range]] = {"every": Range(0, BIG), "recent_goals": Range(1, 1_000_000)}
 
 
 @dataclass(frozen=True)
