@@ -22,16 +22,24 @@ class Straight:
         return np.array([0.5, 0.0], dtype=np.float32)
 
 
+class FullLock(Straight):
+    """A second stand-in teacher: half throttle, steering hard left, so its goal lies elsewhere."""
+
+    def act(self, observation, sigma, rng):
+        return np.array([0.5, 0.6], dtype=np.float32)
+
+
 def test_a_recorded_turn_shows_the_teachers_goals_and_ends_like_the_turn(tmp_path):
     task = make_task("driving-block")
     clip = record_turn(task, OracleDriver(task), seed=11, steps=300, label="block, oracle",
-                       teachers=[Straight()], teacher_steps=30, size=120, every=5)
+                       teachers=[Straight(), FullLock()], teacher_steps=30, size=120, every=5)
     assert clip.success
     assert 0 < clip.steps <= 300
     assert len(clip.frames) == 1 + (clip.steps - 1) // 5 + 10  # every 5th step, then the held last frame
     first = np.asarray(clip.frames[0])
     assert first.shape == (120 + CAPTION_HEIGHT, 120, 3)
-    assert np.all(first == TEACHER_COLOURS[0], axis=-1).any()  # the teacher's goal ring
+    for colour in TEACHER_COLOURS[:2]:  # each teacher's goal ring, in its own colour
+        assert np.all(first == colour, axis=-1).any()
     path = write_gif(clip.frames, tmp_path / "clip.gif")
     with Image.open(path) as gif:
         assert gif.n_frames > 1
@@ -78,5 +86,7 @@ def test_mtasp_eval_draws_a_trained_runs_student_and_its_teachers_goals(tmp_path
     with Image.open(gif) as image:
         image.seek(0)
         first = np.asarray(image.convert("RGB"))
-    for colour in TEACHER_COLOURS[:2]:  # both teachers' goals are drawn
-        assert np.all(first == colour, axis=-1).any()
+    # The run's teachers' goals are drawn. After one episode both teachers may barely move in
+    # 15 steps, so their rings can coincide and the second hides the first: the two-colour
+    # case is the stand-in teachers' test above; here the last teacher's ring must show.
+    assert np.all(first == TEACHER_COLOURS[1], axis=-1).any()
