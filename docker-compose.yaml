@@ -10,8 +10,13 @@
 #   MTASP_PRESET    the config preset (default fetch-reach-quick; mtasp/config/presets/)
 #   MTASP_CONFIG    changes to the preset, a YAML file (default docker/run.yaml)
 #   MTASP_RUNS_DIR  host folder of the runs (default ./runs)
-#   MTASP_USER      uid:gid our services run as (default root); MTASP_USER=$(id -u):$(id -g)
-#                   makes the files in the runs folder yours
+#   MTASP_USER      uid:gid our services run as (default 10001:0, the image's non-root user);
+#                   MTASP_USER=$(id -u):$(id -g) lets them write a host runs folder you own
+#   MTASP_RESUME    1: continue the run MTASP_RUN after a crash or a stop (docker compose up
+#                   again; the trainer resumes from its checkpoint, as mtasp train --resume)
+#
+# Needs Docker Engine 20.10+ and Docker Compose v2.3.3+ (the top-level `name:`); no feature of
+# Engine 25 (healthcheck start_interval) is used. See docs/docker.md.
 #
 # Ports: orchestrator 9000 (lifecycle and client actors), model registry 9002, environment
 # 9001, actors 9003, trainer (the trials' datalog) 9004. Nothing is published on the host
@@ -31,14 +36,15 @@ x-mtasp: &mtasp
   build: .
   init: true
   restart: "no"
-  user: ${MTASP_USER:-root}
+  user: ${MTASP_USER:-10001:0}
 
+# No start_interval (Docker Engine 25+): during start_period a failing check does not count,
+# so a service is seen healthy at the first check (up to `interval`) after it is ready.
 x-grpc-health: &grpc-health
-  interval: 10s
+  interval: 5s
   timeout: 5s
   retries: 3
   start_period: 120s
-  start_interval: 1s
 
 services:
   orchestrator:
@@ -73,6 +79,7 @@ services:
     <<: *mtasp
     command: ["python", "-P", "-m", "mtasp.app.environment", "--port", "9001", "--workers", "2"]
     healthcheck:
+      # A grpc.health.v1 Check (docker/healthcheck.py): SERVING once the service serves.
       test: ["CMD", "python", "docker/healthcheck.py", "127.0.0.1:9001"]
       <<: *grpc-health
 
@@ -124,6 +131,8 @@ services:
       - "9004"
       - --model-registry
       - grpc://model-registry:9002
+    environment:
+      MTASP_RESUME: ${MTASP_RESUME:-0}  # 1: prepare_run.py checks the run folder and adds --resume
     volumes:
       - ${MTASP_RUNS_DIR:-./runs}:/runs
       - ${MTASP_CONFIG:-./docker/run.yaml}:/config/run.yaml:ro

@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-import cogment
 import torch
 
-from mtasp.sdk.context import configure_logging, make_context, run_service, serve_service
+from mtasp.sdk.context import configure_logging, make_context, model_registry, run_service, serve_service
 
 from .service import ActorService
 
@@ -29,7 +28,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 async def serve(args: argparse.Namespace) -> None:
     context = make_context("mtasp-actors")
-    registry = await context.get_model_registry_v2(cogment.Endpoint(args.model_registry))
+    registry = await model_registry(context, args.model_registry)
     await serve_service(context, ActorService(registry, args.workers, args.wait_timeout,
                                                  args.batch_window_ms / 1000), args.port)
 

@@ -18,6 +18,7 @@ from mtasp.sdk.requirement import INSTALL_COMMAND, is_cogment_import_error
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "services": ("mtasp.commands.services", "run one of the embedded Cogment services"),
+    "client": ("mtasp.commands.client", "talk to a Cogment directory, as `cogment client` does"),
     "train": ("mtasp.commands.train", "train MT-ASP on the Cogment stack (embedded by default)"),
     "eval": ("mtasp.commands.evaluate", "success rate on random goals of a run's saved weights"),
     "plot": ("mtasp.commands.plot", "draw a run's success and coverage plot (plot.png)"),

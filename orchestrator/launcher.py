@@ -27,6 +27,8 @@ offline trials of the recorded goals instead of teachers' trials.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import inspect
 import json
 import logging
 import time
@@ -77,6 +79,7 @@ class LaunchStats:
     interrupted: bool = False
     error: str = ""
     trials_lost: int = 0                   # trials the trainer reported lost (a service went away)
+    trials_stalled: int = 0                # trials hard-ended here for making no progress (InactivityWatch)
     retries: int = 0                       # ... and started again
     lost: list[dict[str, Any]] = field(default_factory=list)  # each one: id, mode, episode, reason
     sessions: int = 0                      # launcher runs of this run folder (1 + the resumes)
@@ -87,8 +90,8 @@ class LaunchStats:
                 "trial_s": dict(self.trial_s), "intern_slots": self.intern_slots,
                 "first_intern_episode": self.first_intern_episode,
                 "wall_s": self.wall_s, "interrupted": self.interrupted, "error": self.error,
-                "trials_lost": self.trials_lost, "retries": self.retries, "lost": self.lost,
-                "sessions": self.sessions}
+                "trials_lost": self.trials_lost, "trials_stalled": self.trials_stalled,
+                "retries": self.retries, "lost": self.lost, "sessions": self.sessions}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LaunchStats:
@@ -96,7 +99,7 @@ class LaunchStats:
         are each session's own."""
         stats = cls(**{key: data[key] for key in (
             "trials_started", "trials_ended", "samples", "episodes", "intern_slots", "first_intern_episode",
-            "wall_s", "trials_lost", "retries") if key in data})
+            "wall_s", "trials_lost", "trials_stalled", "retries") if key in data})
         stats.by_mode = Counter(data.get("by_mode", {}))
         stats.trial_s = defaultdict(float, data.get("trial_s", {}))
         stats.lost = list(data.get("lost", []))
@@ -259,6 +262,57 @@ class TrialWatcher:
         self._stop(None)
 
 
+class InactivityWatch:
+    """Hard-ends the launcher's trials that make no progress for ``max_inactivity_s``.
+
+    The official orchestrator ends such trials only when a trial starts (at its garbage
+    collection), so a trial whose environment died would wait for the next start, or, at the
+    end of a round, forever. Polled here, they end on time; the trainer then reports them lost
+    and the launcher retries them, as for any trial a service took down.
+    """
+
+    def __init__(self, controller: Any, in_flight: set[str], max_inactivity_s: float) -> None:
+        self.controller = controller
+        self.in_flight = in_flight
+        self.max_inactivity_s = max_inactivity_s
+        self._progress: dict[str, tuple[int, float]] = {}  # trial id -> (tick, when it was seen)
+        self._task: asyncio.Task | None = None
+        self.terminated = 0
+
+    def start(self) -> None:
+        self._task = asyncio.create_task(self._watch())
+
+    async def _watch(self) -> None:
+        period = max(1.0, self.max_inactivity_s / 4)
+        while True:
+            await asyncio.sleep(period)  # a polling period, not a synchronisation
+            with contextlib.suppress(grpc.aio.AioRpcError):
+                await self.check()
+
+    async def check(self) -> None:
+        ids = sorted(self.in_flight)
+        infos = await self.controller.get_trial_info(ids) if ids else []
+        now, stuck = time.monotonic(), []
+        for info in infos:
+            tick, since = self._progress.get(info.trial_id, (-1, now))
+            if info.tick_id != tick:
+                self._progress[info.trial_id] = (info.tick_id, now)
+            elif now - since > self.max_inactivity_s and info.state != cogment.TrialState.ENDED:
+                stuck.append(info.trial_id)
+        for trial_id in set(self._progress) - set(ids):
+            del self._progress[trial_id]
+        if stuck:
+            log.warning("trials %s made no progress for %.0f s (launcher.max_inactivity_s): hard-ending"
+                        " them; they will be retried", ", ".join(stuck), self.max_inactivity_s)
+            self.terminated += len(stuck)
+            await self.controller.terminate_trial(stuck, hard=True)
+
+    async def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)
+
+
 class Launcher:
     """Runs one training run's trials against running services."""
 
@@ -294,9 +348,12 @@ class Launcher:
         await check_endpoints(self.endpoints, self.config.launcher.connect_timeout_s)
         context = cogment.Context(user_id="mtasp-launcher", cog_settings=_cog_settings())
         controller = context.get_controller(cogment.Endpoint(self.endpoints.orchestrator))
+        if inspect.isawaitable(controller):  # cogment://discover: the SDK asks the directory first
+            controller = await controller
         registry = await context.get_model_registry_v2(cogment.Endpoint(self.endpoints.model_registry))
         self.controller = controller
         watcher = TrialWatcher(controller)
+        inactivity = InactivityWatch(controller, self._in_flight, self.config.launcher.max_inactivity_s)
         follower = AnnouncementFollower(registry, self.run_id)
         self._reports = ReportFollower(registry, self.run_id)
         self._bar = bar = tqdm(total=self.config.curriculum.episodes, unit="episode",
@@ -304,6 +361,7 @@ class Launcher:
                                desc=f"{self.config.task} N={self.config.curriculum.n_teachers}")
         try:
             watcher.start()
+            inactivity.start()
             self._reports.start()
             announcement = await follower.start(self.config.launcher.publish_timeout_s)
             await self._episodes(watcher, follower, announcement, bar)
@@ -317,6 +375,8 @@ class Launcher:
             bar.close()
             await self._terminate_in_flight()
             await watcher.close()
+            await inactivity.close()
+            self.stats.trials_stalled = inactivity.terminated
             await follower.close()
             await self._reports.close()
             self._count_wall_time()

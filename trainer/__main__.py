@@ -23,7 +23,13 @@ from mtasp.config.run import RunConfig
 from mtasp.errors import UserError, tell_parent
 from mtasp.run import lock as run_lock
 from mtasp.run.core import TrainerCore
-from mtasp.sdk.context import check_reachable, configure_logging, make_context, serve_registered
+from mtasp.sdk.context import (
+    check_reachable,
+    configure_logging,
+    make_context,
+    model_registry,
+    serve_registered,
+)
 from mtasp.sdk.model_sync import Announcement, already_published, publish_weights
 from mtasp.trial.reports import TrialReport, publish_report
 
@@ -56,7 +62,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 async def serve(args: argparse.Namespace, config: RunConfig) -> None:
     await check_reachable(args.model_registry, "model registry", timeout_s=args.connect_timeout)
     context = make_context("mtasp-trainer")
-    registry = await context.get_model_registry_v2(cogment.Endpoint(args.model_registry))
+    registry = await model_registry(context, args.model_registry)
 
     check_again = args.resume  # the checkpoint's weights may be in the registry already
 

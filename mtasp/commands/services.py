@@ -8,6 +8,9 @@ import argparse
 SERVICES: dict[str, tuple[str, str]] = {
     "orchestrator": ("mtasp.embedded.orchestrator.options", "the Cogment orchestrator"),
     "model_registry": ("mtasp.embedded.model_registry.options", "the Cogment model registry (v2 API)"),
+    "directory": ("mtasp.embedded.directory.options", "the Cogment directory (service discovery)"),
+    "trial_datastore": ("mtasp.embedded.trial_datastore.options",
+                        "the Cogment trial datastore (and datalog)"),
 }
 
 

@@ -30,6 +30,7 @@ from mtasp.run.metrics import read_table
 from mtasp.run.resume import plan_resume
 from mtasp.run.tracking import check_tracker
 from mtasp.sdk.requirement import require_cogment
+from mtasp.stack.official import AUTO, resolve_cogment
 from mtasp.stack.processes import Stack, die_with_parent, python_module
 from mtasp.stack.supervisor import SERVICE_LOST, stop_launcher, supervise
 
@@ -52,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--track", metavar="TRACKER", help="also send metrics, config and plots to an "
                         "experiment tracker: wandb or mlflow (sets tracking.backend; docs/tracking.md)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--cogment", nargs="?", const=AUTO, metavar="PATH",
+                        help="run the orchestrator, model registry (and directory) with the official cogment"
+                             " executable at PATH (alone: $COGMENT_BIN, else cogment on PATH)")
     group = parser.add_argument_group("services running elsewhere (default: start them here)")
     for name in ENDPOINT_FLAGS:
         group.add_argument(f"--{name.replace('_', '-')}", metavar="URL", dest=name,
@@ -67,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
     endpoint_sets = [f"services.{name}={url}" for name in ENDPOINT_FLAGS if (url := getattr(args, name))]
     if args.track is not None:
         endpoint_sets.append(f"tracking.backend={check_tracker(args.track)}")
+    if args.cogment:
+        endpoint_sets.append(f"services.cogment={resolve_cogment(args.cogment)}")
     if args.from_goals is not None:
         from mtasp.intern.offline import default_run_dir, offline_run_config
 
@@ -123,7 +129,8 @@ def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:
     """The killed run's folder, config and id, checked against its checkpoint (nothing changed on error)."""
     flags = [("--preset", args.preset), ("--config", args.config), ("--set", args.overrides),
              ("--run-dir", args.run_dir), ("--run-id", args.run_id), ("--from-goals", args.from_goals),
-             ("--overwrite", args.overwrite), ("--seed", args.seed), ("--track", args.track)]
+             ("--overwrite", args.overwrite), ("--seed", args.seed), ("--track", args.track),
+             ("--cogment", args.cogment)]
     flags += [(f"--{name.replace('_', '-')}", getattr(args, name)) for name in ENDPOINT_FLAGS]
     given = [flag for flag, value in flags if value not in (None, False, [], "")]
     if given:
@@ -210,7 +217,7 @@ def run_launcher(stack: Stack, run_dir: Path, run_id: str, urls: dict[str, str],
             *[arg for name in ENDPOINT_FLAGS for arg in (f"--{name.replace('_', '-')}", urls[name])]]
     if not progress:
         argv.append("--no-progress")
-    launcher = subprocess.Popen(argv, preexec_fn=die_with_parent)
+    launcher = subprocess.Popen(argv, env=stack.launcher_env(), preexec_fn=die_with_parent)
     try:
         return supervise(stack, launcher, run_dir)
     except KeyboardInterrupt as interrupt:

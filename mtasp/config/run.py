@@ -74,6 +74,19 @@ class ServicesConfig(ConfigBase):
     """Endpoint of a running MT-ASP actor service (``python -m mtasp.app.actors``)."""
     datalog: str = ""
     """Endpoint of a running MT-ASP trainer (``python -m mtasp.app.trainer``), the trials' datalog."""
+    semantics: str = "embedded"
+    """``embedded``: the embedded orchestrator started here adds our differences from the official one
+    (``--mtasp_extensions=all``: stale trials swept every second, a lost environment hard-ends
+    its trial, ...; docs/cogment-protocol-notes.md); ``official``: it behaves as the official one."""
+    cogment: str = ""
+    """The official ``cogment`` executable that runs the orchestrator, model registry and directory
+    started here (``mtasp train --cogment``), in its official semantics; empty: the embedded ones."""
+    discover: bool = False
+    """Find the services through a Cogment directory, as the official stack does: every service
+    started here registers in it, and the launcher, orchestrator, actors and trainer name each
+    other ``cogment://discover``. Endpoints given above stay explicit."""
+    directory: str = ""
+    """With ``discover``: the endpoint of a running Cogment directory; empty: one is started here."""
     environment_workers: int = 2
     """Threads the environment service steps simulators on (trials keep moving meanwhile)."""
     actor_workers: int = 2
@@ -97,6 +110,16 @@ class ServicesConfig(ConfigBase):
             url = getattr(self, name)
             if url and not valid_endpoint(url):
                 self.fail(name, f"expected an endpoint like grpc://127.0.0.1:9000, got {url!r}")
+        self._validate_cogment()
+
+    def _validate_cogment(self) -> None:
+        """The official-semantics and discovery settings."""
+        if self.semantics not in ("embedded", "official"):
+            self.fail("semantics", f"must be 'embedded' or 'official', got {self.semantics!r}")
+        if self.directory and not valid_endpoint(self.directory):
+            self.fail("directory", f"expected an endpoint like grpc://127.0.0.1:9005, got {self.directory!r}")
+        if self.directory and not self.discover:
+            self.fail("directory", "is only used with services.discover: true")
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import asyncio
 import contextlib
 import os
 import signal
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Iterable
 
 import grpc
 
@@ -54,6 +54,27 @@ def add_port(server: grpc.aio.Server, port: int, host: str | None = None, option
 def port_taken(address: str, option: str) -> str:
     return (f"cannot serve on {address}: the port is taken (or the host is not local); "
             f"choose another with {option}")
+
+
+_HEALTH_TASKS: set[asyncio.Task[None]] = set()
+
+
+def add_health(server: grpc.aio.Server, services: Iterable[str] = ()) -> None:
+    """Serve ``grpc.health.v1.Health`` on ``server`` (grpcio-health-checking): SERVING for the
+    server as a whole ("") and for each of ``services`` (e.g. ``cogmentAPI.TrialLifecycleSP``).
+
+    A server answers only once it accepts calls, so SERVING from the start is the truth; it is
+    what compose healthchecks (``docker/healthcheck.py``) ask. Call it inside the event loop.
+    """
+    from grpc_health.v1 import health, health_pb2, health_pb2_grpc
+
+    servicer = health.aio.HealthServicer()
+    health_pb2_grpc.add_HealthServicer_to_server(servicer, server)
+    loop = asyncio.get_running_loop()
+    for name in services:  # set() is a coroutine; it is done before the server's first call
+        task = loop.create_task(servicer.set(name, health_pb2.HealthCheckResponse.SERVING))
+        _HEALTH_TASKS.add(task)  # a reference until done, so that it is not collected half way
+        task.add_done_callback(_HEALTH_TASKS.discard)
 
 
 class StopSignal:

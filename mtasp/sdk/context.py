@@ -8,6 +8,8 @@
   That patch (and the stop of ``Context._grpc_server``) relies on private internals of
   SDK 2.10.1, so importing this module with any other SDK is a :class:`UserError`
   (:func:`check_sdk_version`).
+  With ``COGMENT_DIRECTORY_ENDPOINT`` set, the SDK registers what it serves in that
+  Directory, at the bound host (:func:`registration_host`).
   It serves until SIGINT/SIGTERM, then calls ``on_stop`` (e.g. the trainer writing its
   results) before the server goes down.
 * :func:`serve_service` registers a service object on a context, serves it, and closes it;
@@ -21,7 +23,9 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import sys
+import time
 from collections.abc import Awaitable, Callable, Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar
@@ -30,7 +34,7 @@ import cogment
 import cogment.context as cogment_context
 import grpc
 
-from mtasp.embedded.serving import SERVER_OPTIONS, add_port, wait_for_stop_signal
+from mtasp.embedded.serving import SERVER_OPTIONS, add_health, add_port, bind_host, wait_for_stop_signal
 from mtasp.errors import UserError
 from mtasp.sdk.requirement import COGMENT_VERSION, INSTALL_COMMAND
 
@@ -62,11 +66,19 @@ def _make_bound_server(served_endpoint: cogment.ServedEndpoint) -> tuple[grpc.ai
     if served_endpoint.using_ssl():
         raise NotImplementedError("TLS endpoints are not supported by the MT-ASP services")
     server = grpc.aio.server(options=SERVER_OPTIONS)  # a taken port is refused, not shared
+    add_health(server)  # grpc.health.v1 for the compose healthchecks (docker/healthcheck.py)
     return server, add_port(server, served_endpoint.port, option="--port")
 
 
 check_sdk_version(cogment.__version__)
 cogment_context._make_server = _make_bound_server
+
+
+def registration_host() -> str | None:
+    """The host our services register in a Directory (``COGMENT_DIRECTORY_ENDPOINT``): the one
+    they are bound to, or, bound to every interface, the SDK's guess of this machine's address."""
+    host = bind_host()
+    return None if host in ("0.0.0.0", "::", "") else host
 
 
 def make_context(user_id: str) -> cogment.Context:
@@ -83,7 +95,8 @@ async def serve_registered(context: cogment.Context, port: int,
 
     A server that fails (e.g. its port is taken) raises here, with the SDK's error.
     """
-    serving = asyncio.create_task(context.serve_all_registered(cogment.ServedEndpoint(port=port)))
+    serving = asyncio.create_task(context.serve_all_registered(
+        cogment.ServedEndpoint(port=port), directory_registration_host=registration_host()))
     stop = asyncio.create_task(_first(wait_for_stop_signal(), until))
     try:
         await asyncio.wait({serving, stop}, return_when=asyncio.FIRST_COMPLETED)
@@ -144,8 +157,32 @@ class Offload:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
+async def model_registry(context: cogment.Context, url: str, timeout_s: float = 60.0) -> Any:
+    """The SDK's model registry at ``url``; for ``cogment://discover``, once the context's
+    directory lists one (a registry starting alongside registers a moment after serving)."""
+    from cogment.directory import ServiceType
+
+    directory = context.get_context_directory()
+    if url.startswith("cogment://discover") and directory is not None:
+        deadline = time.monotonic() + timeout_s
+        while not await directory.inquire_by_type(ServiceType.MODEL_REG, {}):
+            if time.monotonic() > deadline:
+                raise UserError(f"no model registry registered in the directory within {timeout_s:.0f} s")
+            await asyncio.sleep(0.2)  # polling the directory, bounded by the deadline
+    return await context.get_model_registry_v2(cogment.Endpoint(url))
+
+
 async def check_reachable(url: str, what: str, timeout_s: float = 10.0) -> None:
-    """Raise :class:`~mtasp.errors.UserError` unless a gRPC server answers at ``url`` in time."""
+    """Raise :class:`~mtasp.errors.UserError` unless a gRPC server answers at ``url`` in time.
+
+    For a ``cogment://discover`` URL, the Directory the SDK asks (``COGMENT_DIRECTORY_ENDPOINT``)
+    is what must answer; the service itself is found when first used.
+    """
+    if url.startswith("cogment://discover"):
+        directory = os.environ.get("COGMENT_DIRECTORY_ENDPOINT", "")
+        if not directory:
+            raise UserError(f"{what} endpoint {url!r} needs a directory: set COGMENT_DIRECTORY_ENDPOINT")
+        url, what = directory, f"directory (to discover the {what})"
     if not url.startswith("grpc://"):
         raise UserError(f"{what} endpoint {url!r}: expected grpc://host:port")
     async with grpc.aio.insecure_channel(url.removeprefix("grpc://")) as channel:

@@ -48,6 +48,8 @@ from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
 from mtasp.embedded.serving import RESERVED_FD_ENV
 from mtasp.errors import ERROR_FD_VARIABLE, UserError
+from mtasp.stack.discovery import DISCOVER, wait_registered
+from mtasp.stack.official import official_services
 
 LOG_DIR = "logs"
 SERVICES_FILE = "services.json"
@@ -191,6 +193,7 @@ class Stack:
         self.processes: list[ServiceProcess] = []
         self.urls = {name: getattr(config.services, name) for name in
                      ("model_registry", "orchestrator", "environment", "actors", "datalog")}
+        self.directory = config.services.directory  # with services.discover; empty: started here
 
     def start(self) -> dict[str, str]:
         """Start the missing services, all at once, and wait until each accepts connections.
@@ -202,18 +205,55 @@ class Stack:
         for name, reservation in ports.items():
             self.urls[name] = f"grpc://{self.host}:{reservation.port}"
         try:
+            if self.config.services.discover and not self.directory:
+                self._start_directory()
             for name, reservation in ports.items():
-                self._spawn(name, self._argv(name, reservation.port), reservation)
+                self._spawn(name, self._argv(name, reservation.port), self._handed(name, reservation))
             self._write_services_file()
             for service in self.processes:
                 self._wait_ready(service, service.url.removeprefix("grpc://"))
+            if self.config.services.discover:
+                wait_registered(self.directory, list(ports), self.config.services.startup_timeout_s)
         except BaseException:
             self.stop()
             raise
         finally:
             for reservation in ports.values():
                 reservation.close()  # idempotent: the started services hold their own copies
-        return dict(self.urls)
+        return self.launcher_endpoints()
+
+    def _handed(self, name: str, reservation: PortReservation) -> PortReservation | None:
+        """The reservation to hand over; none for the official executable, which binds the port
+        itself and knows nothing of ours (so the reservation is released just before it starts)."""
+        if self.config.services.cogment and name in ("model_registry", "orchestrator"):
+            reservation.close()
+            return None
+        return reservation
+
+    def launcher_endpoints(self) -> dict[str, str]:
+        """What the launcher is told: the endpoints, or ``cogment://discover`` for those started here
+        when the services find each other through the directory (:func:`launcher_env` names it)."""
+        if not self.config.services.discover:
+            return dict(self.urls)
+        return {name: DISCOVER if not getattr(self.config.services, name) else url
+                for name, url in self.urls.items() if name != "directory"}
+
+    def launcher_env(self) -> dict[str, str]:
+        """The launcher's environment: the directory, for the SDK's discovery."""
+        if not self.config.services.discover:
+            return dict(os.environ)
+        return {**os.environ, "COGMENT_DIRECTORY_ENDPOINT": self.directory}
+
+    def _start_directory(self) -> None:
+        """The run's own directory (no persistence file: a resumed run registers afresh)."""
+        reservation = reserve_port(self.host)
+        self.directory = f"grpc://{self.host}:{reservation.port}"
+        self.urls["directory"] = self.directory
+        argv = [*self._cogment_services(), "directory", "--port", str(reservation.port),
+                "--persistence_file=", "--log_level", "warning"]
+        self._spawn("directory", argv, None if self.config.services.cogment else reservation)
+        reservation.close()
+        self._wait_ready(self.processes[-1], self.directory.removeprefix("grpc://"))
 
     def _write_services_file(self) -> None:
         """``RUN/services.json``: every endpoint, and the pid and log of the services started here."""
@@ -224,12 +264,17 @@ class Stack:
 
     def _argv(self, name: str, port: int) -> list[str]:
         services, registry = self.config.services, self.urls["model_registry"]
-        mtasp = [*python_module("mtasp"), "services"]
+        mtasp = self._cogment_services()
+        directory: list[str] = []
+        if services.discover:
+            directory = ["--directory_endpoint", self.directory]
+            registry = DISCOVER if not services.model_registry else registry
         return {
             "model_registry": [*mtasp, "model_registry", "--port", str(port),
-                               "--archive_dir", str(self.run_dir / "registry"), *self._retention()],
+                               "--archive_dir", str(self.run_dir / "registry"), *directory,
+                               *self._retention(), *self._extensions()],
             "orchestrator": [*mtasp, "orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
-                             "--log_level", "warning"],
+                             "--log_level", "warning", *directory, *self._extensions()],
             "environment": [*python_module("mtasp.app.environment"), "--port", str(port),
                             "--workers", str(services.environment_workers)],
             "actors": [*python_module("mtasp.app.actors"), "--port", str(port), "--model-registry", registry,
@@ -244,6 +289,19 @@ class Stack:
         return ["--archive_keep_last", str(kept.keep_last_versions),
                 "--archive_keep_every", str(kept.keep_every_version)]
 
+    def _cogment_services(self) -> list[str]:
+        """``cogment services`` (``services.cogment``, the official executable) or ``mtasp services``."""
+        if self.config.services.cogment:
+            return official_services(self.config.services.cogment)
+        return [*python_module("mtasp"), "services"]
+
+    def _extensions(self) -> list[str]:
+        """Our differences from the official orchestrator and registry: on unless
+        ``services.semantics: official`` or the official executable runs them (which has none)."""
+        if self.config.services.cogment or self.config.services.semantics != "embedded":
+            return []
+        return ["--mtasp_extensions", "all"]
+
     def _spawn(self, name: str, argv: list[str], reservation: PortReservation | None = None) -> None:
         """Start service ``name``, handing it its reserved port if it has one (a restart has none)."""
         log_path = self.run_dir / LOG_DIR / f"{name}.log"
@@ -251,6 +309,8 @@ class Stack:
         error_read, error_write = os.pipe()
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "MTASP_BIND_HOST": self.host,
                ERROR_FD_VARIABLE: str(error_write)}
+        if self.config.services.discover and name != "directory":
+            env["COGMENT_DIRECTORY_ENDPOINT"] = self.directory  # the SDK services register there
         if reservation is not None:
             env = reservation.child_env(env)
         passed = (error_write, *(reservation.pass_fds() if reservation else ()))
@@ -310,7 +370,8 @@ class Stack:
     def stop(self) -> dict[str, int]:
         """Stop the services started here, the trainer first; their exit statuses."""
         codes = {}
-        order = sorted(self.processes, key=lambda s: s.name != "datalog")
+        # The trainer first (it writes its results); the directory last (the others deregister).
+        order = sorted(self.processes, key=lambda s: (s.name != "datalog", s.name == "directory"))
         for service in order:
             codes[service.name] = service.stop(self.config.services.stop_timeout_s)
         self.processes.clear()

@@ -74,11 +74,16 @@ def archived_episodes(run_dir: Path, model: str) -> list[int]:
     return [int(json.loads(path.read_text())["user_data"]["episode"]) for path in versions]
 
 
+SEMANTICS = ["embedded", "official"]  # with our orchestrator extensions, and as the official one
+
+
 @pytest.mark.slow
-def test_kill_9_of_the_trainer_and_of_mtasp_train_then_resume_loses_and_duplicates_nothing(tmp_path: Path):
+@pytest.mark.parametrize("semantics", SEMANTICS)
+def test_kill_9_of_the_trainer_and_of_mtasp_train_then_resume_loses_and_duplicates_nothing(tmp_path: Path,
+                                                                                          semantics: str):
     run_dir = tmp_path / "run"
     # 1. The trainer dies in mid-run: the run stops, saying how to continue.
-    process = start(*RUN, "--run-dir", str(run_dir))
+    process = start(*RUN, "--set", f"services.semantics={semantics}", "--run-dir", str(run_dir))
     wait_for_episodes(process, run_dir, 2)
     os.kill(service_pid(run_dir, "datalog"), signal.SIGKILL)
     code, stderr = finish(process, 120)
@@ -121,9 +126,10 @@ def test_kill_9_of_the_trainer_and_of_mtasp_train_then_resume_loses_and_duplicat
 
 
 @pytest.mark.slow
-def test_kill_9_of_the_actor_service_is_restarted_and_its_lost_trials_retried(tmp_path: Path):
+@pytest.mark.parametrize("semantics", SEMANTICS)
+def test_kill_9_of_the_actor_service_is_restarted_and_its_lost_trials_retried(tmp_path: Path, semantics: str):
     run_dir = tmp_path / "run"
-    process = start(*RUN, "--run-dir", str(run_dir))
+    process = start(*RUN, "--set", f"services.semantics={semantics}", "--run-dir", str(run_dir))
     wait_for_episodes(process, run_dir, 1)
     actors = service_pid(run_dir, "actors")
     os.kill(actors, signal.SIGKILL)
@@ -148,3 +154,24 @@ def test_kill_9_of_the_actor_service_is_restarted_and_its_lost_trials_retried(tm
     goals = read_goal_dataset(run_dir)
     assert Counter((g.episode, g.teacher) for g in goals) == {(e, k): GOALS for e in range(EPISODES)
                                                               for k in range(TEACHERS)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("semantics", SEMANTICS)
+def test_kill_9_of_the_environment_service_hangs_no_trial_in_either_semantics(tmp_path: Path, semantics: str):
+    """Embedded: the lost environment hard-ends its trials. Official: the orchestrator leaves them
+    to max_inactivity (ended at its next garbage collection, or by the launcher's InactivityWatch,
+    tested in tests/embedded/orchestrator/test_semantics.py); either way the run completes."""
+    run_dir = tmp_path / "run"
+    process = start(*RUN, "--set", f"services.semantics={semantics}", "--set", "launcher.max_inactivity_s=3",
+                    "--run-dir", str(run_dir))
+    wait_for_episodes(process, run_dir, 1)
+    environment = service_pid(run_dir, "environment")
+    os.kill(environment, signal.SIGKILL)
+    code, stderr = finish(process)
+    assert code == 0, stderr
+    assert "the environment service died (status -9); restarting it" in stderr, stderr
+    launched = json.loads((run_dir / "launcher_stats.json").read_text())
+    assert launched["trials_lost"] >= 1, launched
+    assert launched["retries"] == launched["trials_lost"], launched
+    assert [int(r["episode"]) for r in rows(run_dir / "metrics.csv")] == list(range(1, EPISODES + 1))

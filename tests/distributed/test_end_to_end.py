@@ -43,10 +43,16 @@ def rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    run_dir = tmp_path_factory.mktemp("e2e") / "run"
-    result = mtasp("train", *QUICK, "--run-dir", str(run_dir), "--no-progress")
+# Both semantics of the embedded orchestrator: with our extensions (the default) and as the
+# official one (docs/cogment-protocol-notes.md); the run must not depend on the difference.
+SEMANTICS = ["embedded", "official"]
+
+
+@pytest.fixture(scope="module", params=SEMANTICS)
+def finished_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp(f"e2e-{request.param}") / "run"
+    result = mtasp("train", *QUICK, "--set", f"services.semantics={request.param}", "--run-dir", str(run_dir),
+                   "--no-progress")
     logs = "\n".join(f"--- {log.name}\n{log.read_text()[-3000:]}"
                      for log in sorted((run_dir / "logs").glob("*.log")))
     assert result.returncode == 0, f"{result.stderr}\n{logs}"

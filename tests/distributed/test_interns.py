@@ -119,10 +119,13 @@ def _lease_passed_to(intern: subprocess.Popen, run_dir: Path, run_id: str) -> bo
 
 
 @pytest.mark.slow
-def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_run(tmp_path: Path):
+@pytest.mark.parametrize("semantics", ["embedded", "official"])  # the orchestrator's, both
+def test_a_live_intern_attaches_mid_run_learns_and_a_kill_does_not_disturb_the_run(tmp_path: Path,
+                                                                                   semantics: str):
     run_dir = tmp_path / "run"
     # A join window wide enough for a loaded CI machine; trials without an intern never wait on it.
-    argv = [sys.executable, "-m", "mtasp", "train", *QUICK, "--set", f"curriculum.episodes={EPISODES}",
+    argv = [sys.executable, "-m", "mtasp", "train", *QUICK, "--set", f"services.semantics={semantics}",
+            "--set", f"curriculum.episodes={EPISODES}",
             "--set", f"curriculum.eval_every={EVAL_EVERY}", "--set", "launcher.intern_join_timeout_s=10",
             "--run-dir", str(run_dir), "--no-progress"]
     train = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -15,6 +15,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
+from mtasp.embedded.directory.flags import add_registration_arguments, registration_options
+from mtasp.embedded.model_registry.registry import EXTENSIONS
 from mtasp.embedded.model_registry.server import (
     DEFAULT_SENT_VERSION_CHUNK_SIZE,
     MAX_SENT_VERSION_CHUNK_SIZE,
@@ -40,6 +42,7 @@ SETTINGS: dict[str, tuple[str, str]] = {
                                 str(DEFAULT_SENT_VERSION_CHUNK_SIZE)),
     "grpc_reflection": ("COGMENT_MODEL_REGISTRY_GRPC_REFLECTION", "false"),
     "log_level": ("COGMENT_LOG_LEVEL", "info"),
+    "mtasp_extensions": ("MTASP_MODEL_REGISTRY_EXTENSIONS", ""),
 }
 
 LOG_LEVELS = {"trace": logging.DEBUG, "debug": logging.DEBUG, "info": logging.INFO,
@@ -75,6 +78,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grpc_reflection", action="store_true", default=None,
                         help=_help("serve gRPC reflection", "grpc_reflection"))
     parser.add_argument("--log_level", choices=sorted(LOG_LEVELS), help=_help("the log level", "log_level"))
+    parser.add_argument("--mtasp_extensions", help=_help(
+        "our differences from the official registry to turn on: all, or names among "
+        + ", ".join(EXTENSIONS) + " (default: none, the official rules)", "mtasp_extensions"))
+    add_registration_arguments(parser, "MODEL_REGISTRY")
 
 
 def _setting(args: argparse.Namespace, name: str, parse: Callable[[str], T]) -> T:
@@ -106,6 +113,17 @@ def _parse_log_level(text: str) -> str:
     return text.lower()
 
 
+def _extensions(text: str) -> frozenset[str]:
+    names = {name.strip() for name in text.split(",") if name.strip()}
+    if names == {"all"}:
+        return frozenset(EXTENSIONS)
+    unknown = sorted(names - set(EXTENSIONS))
+    if unknown:
+        raise UserError(f"--mtasp_extensions: unknown {', '.join(unknown)}"
+                        f" (known: all, {', '.join(EXTENSIONS)})")
+    return frozenset(names)
+
+
 def options_from_args(args: argparse.Namespace) -> RegistryOptions:
     """Resolve flags, environment and defaults into checked :class:`RegistryOptions`."""
     options = RegistryOptions(
@@ -117,6 +135,7 @@ def options_from_args(args: argparse.Namespace) -> RegistryOptions:
         archive_keep_every=_setting(args, "archive_keep_every", int),
         sent_version_chunk_size=_setting(args, "sent_version_chunk_size", int),
         grpc_reflection=_setting(args, "grpc_reflection", _parse_bool),
+        extensions=_extensions(str(_setting(args, "mtasp_extensions", str))),
     )
     if not 0 <= options.port <= 65535:
         raise UserError(f"--port must be between 0 and 65535, not {options.port}")
@@ -138,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     options = options_from_args(args)
     try:
-        asyncio.run(serve(options))
+        asyncio.run(serve(options, registration_options(args)))
     except ArchiveError as error:
         raise UserError(f"model registry archive: {error}") from error
     except OSError as error:

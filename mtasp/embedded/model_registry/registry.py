@@ -57,6 +57,16 @@ class RegistryClosedError(RegistryError):
     """The registry is shutting down."""
 
 
+# Where this registry may differ from the official one (--mtasp_extensions; all on by default here,
+# off in `mtasp services model_registry` unless named): docs/model-registry-notes.md.
+EXTENSIONS: dict[str, str] = {
+    "never_reuse_versions": "version numbers are never handed out twice (official: the next number follows"
+                            " the latest version left, so those of lost published versions come back)",
+    "pin_latest": "each model's latest published version stays in the cache (official: plain LRU, it can be"
+                  " evicted between its announcement and its fetch)",
+}
+
+
 @dataclass
 class _Model:
     """One model's in-memory state. ``versions`` is kept sorted by version number."""
@@ -118,8 +128,10 @@ class ModelRegistry:
     """Models, their versions and the rules of the Cogment model registry v2 API."""
 
     def __init__(self, archive: Archive, cache_max_items: int = 100, cache_max_bytes: int = 0,
-                 retention: Retention | None = None) -> None:
+                 retention: Retention | None = None,
+                 extensions: frozenset[str] = frozenset(EXTENSIONS)) -> None:
         self._archive = archive
+        self.extensions = extensions  # names from EXTENSIONS; none: the official registry's rules
         self._cache = VersionCache(cache_max_items, on_evict=self._forget_evicted,
                                    max_bytes=cache_max_bytes)
         self.retention = retention or Retention()
@@ -186,7 +198,7 @@ class ModelRegistry:
             model = self._model(model_id)
             info = VersionInfo(
                 model_id=model_id,
-                version_number=model.last_version_number + 1,
+                version_number=self._next_number(model),
                 creation_timestamp=creation_timestamp or time.time_ns(),
                 archived=archived,
                 data_hash=data_hash,
@@ -203,14 +215,21 @@ class ModelRegistry:
             self._add_version(model, info, data)
         return info
 
+    def _next_number(self, model: _Model) -> int:
+        if "never_reuse_versions" in self.extensions:
+            return model.last_version_number + 1
+        latest = model.latest()  # official: after the latest version left, so lost numbers come back
+        return (latest.version_number if latest else 0) + 1
+
     def _add_version(self, model: _Model, info: VersionInfo, data: bytes) -> None:
         previous = model.latest()
         model.last_version_number = info.version_number
         model.versions[info.version_number] = info
-        # The latest published version is pinned: it is what VersionUpdate announces, and
-        # it must still be there when the watcher comes to fetch it.
-        self._cache.put((info.model_id, info.version_number), data, pinned=not info.archived)
-        if previous is not None:
+        # The latest published version is pinned (extension pin_latest): it is what
+        # VersionUpdate announces, and it must still be there when the watcher fetches it.
+        pin = "pin_latest" in self.extensions
+        self._cache.put((info.model_id, info.version_number), data, pinned=pin and not info.archived)
+        if previous is not None and pin:
             self._cache.unpin((previous.model_id, previous.version_number))
         model.notify()
 

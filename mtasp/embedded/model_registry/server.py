@@ -23,8 +23,10 @@ import cogment.api.common_pb2 as common_api
 import cogment.api.model_registry_pb2 as registry_api
 import cogment.api.model_registry_pb2_grpc as registry_grpc
 import grpc
+from cogment.api import directory_pb2
 
 import mtasp
+from mtasp.embedded.directory.client import DirectoryError, Registration, RegistrationOptions
 from mtasp.embedded.model_registry.registry import (
     DamagedArchiveError,
     InvalidRequestError,
@@ -36,7 +38,7 @@ from mtasp.embedded.model_registry.registry import (
     UnknownVersionError,
 )
 from mtasp.embedded.model_registry.storage import Archive, ModelInfo, VersionInfo
-from mtasp.embedded.serving import add_port, bind_host
+from mtasp.embedded.serving import add_health, add_port, bind_host
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -275,6 +277,7 @@ class RegistryOptions:
     archive_keep_every: int = 0
     sent_version_chunk_size: int = DEFAULT_SENT_VERSION_CHUNK_SIZE
     grpc_reflection: bool = False
+    extensions: frozenset[str] = frozenset()  # registry.EXTENSIONS on; none: the official rules
 
 
 def build_server(registry: ModelRegistry, options: RegistryOptions) -> grpc.aio.Server:
@@ -285,6 +288,7 @@ def build_server(registry: ModelRegistry, options: RegistryOptions) -> grpc.aio.
     ])
     registry_grpc.add_ModelRegistrySPServicer_to_server(
         ModelRegistryServicer(registry, options.sent_version_chunk_size), server)
+    add_health(server, ("cogmentAPI.ModelRegistrySP",))
     if options.grpc_reflection:
         from grpc_reflection.v1alpha import reflection
 
@@ -293,15 +297,18 @@ def build_server(registry: ModelRegistry, options: RegistryOptions) -> grpc.aio.
     return server
 
 
-async def serve(options: RegistryOptions) -> None:
+async def serve(options: RegistryOptions, directory: RegistrationOptions | None = None) -> None:
     """Load the archive, serve until SIGINT/SIGTERM, then end the watchers and stop.
+
+    With ``directory.endpoint`` set, the registry registers itself there once serving and
+    deregisters when it stops (a registration failure is logged; the registry still serves).
 
     Raises :class:`~mtasp.embedded.model_registry.storage.ArchiveError` for an unusable
     archive folder and :class:`OSError` for a port that cannot be bound.
     """
     retention = Retention(options.archive_keep_last, options.archive_keep_every)
     registry = ModelRegistry(Archive(options.archive_dir), options.cache_max_items, options.cache_max_bytes,
-                             retention)
+                             retention, options.extensions)
     await registry.open()
     server = build_server(registry, options)
     port = add_port(server, options.port, option="--port")
@@ -315,7 +322,14 @@ async def serve(options: RegistryOptions) -> None:
         log.info("model registry listening on %s:%d (archive %s, %s; cache of %d versions, %d bytes)",
                  bind_host(), port, options.archive_dir, retention, options.cache_max_items,
                  options.cache_max_bytes)
+        registration = Registration(directory or RegistrationOptions(), directory_pb2.MODEL_REGISTRY_SERVICE,
+                                    port, mtasp.__version__)
+        try:
+            await registration.open()
+        except DirectoryError as error:
+            log.error("directory registration failed: %s", error)
         await stop.wait()
+        await registration.close()
         log.info("stopping the model registry")
         registry.close()
         await server.stop(grace=2.0)

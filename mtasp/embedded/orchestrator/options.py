@@ -1,7 +1,8 @@
 """``mtasp services orchestrator``: the official ``cogment services orchestrator`` command line.
 
 Flags and environment variables are the official ones, so a launch script works with either
-executable. TLS and the Directory are not supported: their flags are refused, not ignored.
+executable. ``--directory_endpoint`` resolves ``cogment://discover`` endpoints and registers the
+orchestrator; TLS and the web proxy are not supported: their flags are refused, not ignored.
 """
 
 from __future__ import annotations
@@ -11,17 +12,21 @@ import asyncio
 import logging
 import os
 import sys
-from pathlib import Path
 
 import grpc
-from cogment.api import common_pb2, orchestrator_pb2_grpc
+from cogment.api import common_pb2, directory_pb2, orchestrator_pb2_grpc
 
+from mtasp.embedded.directory.client import DirectoryClient, DirectoryError, Registration
+from mtasp.embedded.directory.flags import add_registration_arguments, registration_options
+from mtasp.embedded.directory.options import parse_bool
 from mtasp.embedded.orchestrator.client_actors import ClientActorServicer
+from mtasp.embedded.orchestrator.extensions import EXTENSIONS, parse_extensions
 from mtasp.embedded.orchestrator.lifecycle import TrialLifecycleServicer
 from mtasp.embedded.orchestrator.params import ParamsError, load_default_params
 from mtasp.embedded.orchestrator.prometheus import PrometheusMetrics
-from mtasp.embedded.orchestrator.server import GRPC_OPTIONS, Orchestrator
-from mtasp.embedded.serving import SERVER_OPTIONS, add_port, bind_host, serve_until_signal
+from mtasp.embedded.orchestrator.server import COGMENT_VERSION, GRPC_OPTIONS, Orchestrator
+from mtasp.embedded.serving import SERVER_OPTIONS, add_health, add_port, bind_host, serve_until_signal
+from mtasp.embedded.status_file import StatusFile
 from mtasp.errors import UserError
 
 # flag -> (environment variables, in priority order; default; help)
@@ -39,8 +44,13 @@ _FLAGS: dict[str, tuple[tuple[str, ...], object, str]] = {
     "prometheus_port": (("COGMENT_ORCHESTRATOR_PROMETHEUS_PORT", "PROMETHEUS_PORT"), 0,
                         "port serving Prometheus metrics (0: none)"),
     "log_level": (("COGMENT_LOG_LEVEL",), "info", "off, error, warning, info, debug or trace"),
+    "mtasp_extensions": (("MTASP_ORCHESTRATOR_EXTENSIONS",), "",
+                         "our differences from the official orchestrator to turn on: all, or names among "
+                         + ", ".join(EXTENSIONS) + " (default: none, the official behaviour)"),
+    "directory_auto_register": (("COGMENT_ORCHESTRATOR_DIRECTORY_AUTO_REGISTER",), "true",
+                                "register the orchestrator in --directory_endpoint (false or 0: do not)"),
 }
-_UNSUPPORTED = ("private_key", "root_cert", "trust_chain", "directory_endpoint", "actor_web_port")
+_UNSUPPORTED = ("private_key", "root_cert", "trust_chain", "actor_web_port")
 
 
 def _default(flag: str) -> object:
@@ -60,18 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             help=f"{help_text} (env: {', '.join(variables)}; default: {default!r})")
     for flag in _UNSUPPORTED:
         parser.add_argument(f"--{flag}", default=None, help=argparse.SUPPRESS)
-
-
-class StatusFile:
-    """The official readiness protocol: one character appended per status change."""
-
-    def __init__(self, path: str) -> None:
-        self._path = Path(path) if path else None
-
-    def write(self, status: str) -> None:
-        if self._path is not None:
-            with self._path.open("a") as file:
-                file.write(status)
+    add_registration_arguments(parser, "ORCHESTRATOR")
 
 
 def _hooks(values: list[str] | None) -> list[str]:
@@ -92,8 +91,9 @@ def _check_ports(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     for flag in _UNSUPPORTED:
         if getattr(args, flag):
-            raise UserError(f"--{flag} is not supported by the embedded orchestrator (no TLS, no Directory)")
+            raise UserError(f"--{flag} is not supported by the embedded orchestrator (no TLS, no web proxy)")
     _check_ports(args)
+    args.mtasp_extensions = parse_extensions(str(args.mtasp_extensions))
     level = args.log_level.lower()
     logging.basicConfig(level={"off": logging.CRITICAL + 10, "trace": logging.DEBUG}.get(
         level, getattr(logging, level.upper(), logging.INFO)), stream=sys.stderr,
@@ -106,19 +106,51 @@ def run(args: argparse.Namespace) -> int:
         asyncio.run(_serve(args, default_params, hooks, status))
     finally:
         status.write("T")
+        status.close()
     return 0
+
+
+def _auto_register(args: argparse.Namespace) -> bool:
+    try:
+        return parse_bool(str(args.directory_auto_register))
+    except ValueError:
+        raise UserError(f"--directory_auto_register: {args.directory_auto_register!r} is not true or false"
+                        ) from None
+
+
+def _registrations(args: argparse.Namespace) -> list[Registration]:
+    """The orchestrator's two registrations (client actors, lifecycle), as the official one makes."""
+    options = registration_options(args)
+    if not options.endpoint or not _auto_register(args):
+        return []
+    return [Registration(options, kind, port, COGMENT_VERSION) for kind, port in (
+        (directory_pb2.CLIENT_ACTOR_CONNECTION_SERVICE, args.actor_port),
+        (directory_pb2.TRIAL_LIFE_CYCLE_SERVICE, args.lifecycle_port))]
+
+
+async def _register(registrations: list[Registration]) -> None:
+    for registration in registrations:
+        try:
+            await registration.open()
+        except DirectoryError as error:
+            logging.getLogger("mtasp.orchestrator").error("directory registration failed: %s", error)
 
 
 async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParams, hooks: list[str],
                  status: StatusFile) -> None:
     prometheus = PrometheusMetrics()
+    registrations = _registrations(args)
+    directory = (DirectoryClient(args.directory_endpoint, args.directory_authentication_token)
+                 if args.directory_endpoint else None)
     try:
-        orchestrator = Orchestrator(default_params, hooks, args.gc_frequency, prometheus)
+        orchestrator = Orchestrator(default_params, hooks, args.gc_frequency, prometheus, directory,
+                                    args.mtasp_extensions)
     except ParamsError as error:
         raise UserError(f"--pre_trial_hooks: {error}") from None
     server = grpc.aio.server(options=GRPC_OPTIONS + SERVER_OPTIONS)  # a taken port is refused, not shared
     orchestrator_pb2_grpc.add_TrialLifecycleSPServicer_to_server(TrialLifecycleServicer(orchestrator), server)
     orchestrator_pb2_grpc.add_ClientActorSPServicer_to_server(ClientActorServicer(orchestrator), server)
+    add_health(server, ("cogmentAPI.TrialLifecycleSP", "cogmentAPI.ClientActorSP"))
     try:
         add_port(server, args.lifecycle_port, option="--lifecycle_port")
         if args.actor_port != args.lifecycle_port:
@@ -129,10 +161,19 @@ async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParam
         prometheus.serve(args.prometheus_port, bind_host())
     orchestrator.start()
 
+    registering: list[asyncio.Task] = []
+
     def started() -> None:
         status.write("R")
         logging.getLogger("mtasp.orchestrator").info(
             "orchestrator serving on %s: lifecycle port %d, actor port %d", bind_host(),
             args.lifecycle_port, args.actor_port)
+        registering.append(asyncio.get_running_loop().create_task(_register(registrations)))
 
-    await serve_until_signal(server, on_stop=orchestrator.shutdown, on_started=started)
+    async def stopped() -> None:
+        for task in registering:
+            task.cancel()
+        await asyncio.gather(*(registration.close() for registration in registrations))
+        await orchestrator.shutdown()
+
+    await serve_until_signal(server, on_stop=stopped, on_started=started)

@@ -8,9 +8,11 @@ import time
 import uuid
 
 import grpc
-from cogment.api import common_pb2, hooks_pb2, hooks_pb2_grpc, orchestrator_pb2
+from cogment.api import common_pb2, directory_pb2, hooks_pb2, hooks_pb2_grpc, orchestrator_pb2
 
-from mtasp.embedded.orchestrator.params import ParamsError, check_params, resolve_endpoint
+from mtasp.embedded.directory.client import DirectoryClient
+from mtasp.embedded.orchestrator.discovery import resolve, resolve_trial
+from mtasp.embedded.orchestrator.params import Endpoint, ParamsError, check_params, resolve_endpoint
 from mtasp.embedded.orchestrator.prometheus import PrometheusMetrics
 from mtasp.embedded.orchestrator.trial import ENDED, Trial
 
@@ -71,9 +73,12 @@ class Orchestrator:
     """Holds the trials; the gRPC services (lifecycle.py, client_actors.py) call into it."""
 
     def __init__(self, default_params: common_pb2.TrialParams, pre_trial_hooks: list[str],
-                 gc_frequency: int = 10, prometheus: PrometheusMetrics | None = None) -> None:
+                 gc_frequency: int = 10, prometheus: PrometheusMetrics | None = None,
+                 directory: DirectoryClient | None = None, extensions: frozenset[str] = frozenset()) -> None:
         self.default_params = default_params
-        self.hook_addresses = [_hook_address(url) for url in pre_trial_hooks]
+        self.directory = directory
+        self.extensions = extensions  # names from extensions.py; none: the official behaviour
+        self.hooks = [_hook_endpoint(url) for url in pre_trial_hooks]
         self.gc_frequency = max(1, gc_frequency)
         self._gc_countdown = self.gc_frequency
         self.prometheus = prometheus or PrometheusMetrics()
@@ -83,7 +88,8 @@ class Orchestrator:
         self._sweeper: asyncio.Task | None = None
 
     def start(self) -> None:
-        self._sweeper = asyncio.get_running_loop().create_task(self._sweep_stale())
+        if "stale_sweep" in self.extensions:
+            self._sweeper = asyncio.get_running_loop().create_task(self._sweep_stale())
 
     async def start_trial(self, request: orchestrator_pb2.TrialStartRequest, user_id: str) -> str:
         """Start a trial and return its id, or "" when the requested id is taken."""
@@ -105,11 +111,13 @@ class Orchestrator:
                 if request.HasField("config"):
                     params.trial_config.content = request.config.content
                 params = await self._run_pre_trial_hooks(params, trial_id, user_id)
-            trial.start(check_params(params))
+            trial.start(await resolve_trial(check_params(params), self.directory))
         except (ParamsError, StartTrialError) as error:
-            # A refused trial leaves no trace but its ENDED notice: its id may be used again.
-            del self.trials[trial_id]
-            trial.terminate(str(error))
+            if "clean_refusal" in self.extensions:
+                # A refused trial leaves no trace but its ENDED notice: its id may be used again.
+                del self.trials[trial_id]
+                trial.terminate(str(error))
+            # Official: it stays INITIALIZING, holding its id, until the orchestrator stops.
             raise StartTrialError(str(error)) from None
         log.info("trial [%s] started", trial_id)
         return trial_id
@@ -117,12 +125,18 @@ class Orchestrator:
     async def _run_pre_trial_hooks(self, params: common_pb2.TrialParams, trial_id: str,
                                    user_id: str) -> common_pb2.TrialParams:
         hook_params = hooks_pb2.PreTrialParams(params=params)
-        for address in self.hook_addresses:
-            stub = hooks_pb2_grpc.TrialHooksSPStub(self.channels.get(address))
+        for endpoint in self.hooks:
+            try:
+                resolved = await resolve(endpoint, self.directory, "Pre-trial hook")
+            except ParamsError as error:
+                raise StartTrialError(str(error)) from None
+            if resolved.address is None:
+                raise StartTrialError("Pre-trial hook endpoint resolved to 'client'")
+            stub = hooks_pb2_grpc.TrialHooksSPStub(self.channels.get(resolved.address))
             try:
                 hook_params = await stub.OnPreTrial(
                     hook_params, metadata=(("trial-id", trial_id), ("user-id", user_id)),
-                    timeout=HOOK_TIMEOUT_S)
+                    timeout=HOOK_TIMEOUT_S if "hook_deadline" in self.extensions else None)
             except grpc.aio.AioRpcError as error:
                 raise StartTrialError(f"Pre-trial hook failure [{error.details()}]") from None
         return hook_params.params
@@ -146,8 +160,8 @@ class Orchestrator:
             trial.terminate("The trial was inactive for too long")
 
     async def _sweep_stale(self) -> None:
-        # The official orchestrator looks for stale trials only when a trial starts; checking
-        # every second as well ends an idle trial on time even when no trial starts.
+        # The official orchestrator looks for stale trials only when a trial starts (extension
+        # stale_sweep): checking every second ends an idle trial on time even when none starts.
         while True:
             await asyncio.sleep(STALE_SWEEP_PERIOD_S)
             self._terminate_stale()
@@ -178,16 +192,21 @@ class Orchestrator:
         if pending:
             await asyncio.wait(pending, timeout=timeout)
         await self.channels.close()
+        if self.directory is not None:
+            await self.directory.close()
 
 
-def _hook_address(url: str) -> str:
+def _hook_endpoint(url: str) -> Endpoint:
+    """A hook's endpoint; a discovery one is inquired at each trial start (see discovery.py)."""
     try:
         endpoint = resolve_endpoint(url)
     except ParamsError as error:
         raise ParamsError(f"Pre-trial hook endpoint error: [{error}]") from None
-    if endpoint.address is None:
+    if endpoint.is_client:
         raise ParamsError("Pre-trial hook endpoint resolved to 'client'")
-    return endpoint.address
+    if endpoint.query is not None:
+        return Endpoint(None, endpoint.query.with_context(directory_pb2.PRE_HOOK_SERVICE))
+    return endpoint
 
 
 def version_info() -> common_pb2.VersionInfo:

@@ -177,8 +177,11 @@ class Trial:
             return
         expected = self.tick_id + 1 if self.state >= RUNNING else self.tick_id
         if observations.tick_id not in (-1, expected):
-            self.terminate(f"Environment sent observations for tick [{observations.tick_id}] "
-                           f"at tick [{expected}]")
+            problem = f"Environment sent observations for tick [{observations.tick_id}] at tick [{expected}]"
+            if "bad_tick" in self.orchestrator.extensions:
+                self.terminate(problem)
+            else:  # official: the set is dropped, the trial waits (max_inactivity ends it)
+                log.error("trial %s: %s; ignored", self.id, problem)
             return
         if self.state >= RUNNING:
             self.tick_id += 1
@@ -406,8 +409,12 @@ class Trial:
         self._set_state(ENDED)
 
     def environment_lost(self, details: str) -> None:
-        if self.state != ENDED:
+        if self.state == ENDED:
+            return
+        if "environment_disconnect" in self.orchestrator.extensions:
             self.terminate(details)
+        else:  # official: logged only; the trial is left to max_inactivity
+            log.error("trial %s: %s", self.id, details)
 
     def _end_streams(self, details: str) -> None:
         self._round_open = False

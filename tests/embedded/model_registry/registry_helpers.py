@@ -72,9 +72,14 @@ class RegistryProcess:
 
 
 def start_registry(archive_dir: Path, *args: str, env: dict[str, str] | None = None,
-                   use_archive_flag: bool = True) -> RegistryProcess:
-    """Start the registry and wait (bounded) until it logs the port it listens on."""
+                   use_archive_flag: bool = True, extensions: str = "all") -> RegistryProcess:
+    """Start the registry and wait (bounded) until it logs the port it listens on.
+
+    ``extensions``: our differences from the official registry (most tests check ours; "" for
+    the official rules)."""
     command = [*REGISTRY_COMMAND, "--port", "0", *args]
+    if extensions:
+        command += ["--mtasp_extensions", extensions]
     if use_archive_flag:
         command += ["--archive_dir", str(archive_dir)]
     service = ServiceProcess(f"model_registry-{next(_log_names)}", command, archive_dir.parent,

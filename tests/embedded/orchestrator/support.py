@@ -33,16 +33,20 @@ class Orchestrator:
 
 
 def start_orchestrator(log_dir: Path, name: str = "orchestrator", *extra: str,
-                       env: dict[str, str] | None = None, flags: bool = True) -> Orchestrator:
+                       env: dict[str, str] | None = None, flags: bool = True,
+                       extensions: str = "all") -> Orchestrator:
     """``mtasp services orchestrator`` on a free port, ready when the status file says R.
 
     With ``flags=False`` the ports and status file go in the official environment variables.
+    ``extensions`` are our differences from the official orchestrator (``--mtasp_extensions``;
+    "" for the official behaviour); most tests here check the embedded stack's, with all of them.
     """
     port = free_port()
     status_file = Path(log_dir) / f"{name}.status"
-    settings = {"lifecycle_port": str(port), "actor_port": str(port), "status_file": str(status_file)}
+    settings = {"lifecycle_port": str(port), "actor_port": str(port), "status_file": str(status_file),
+                "mtasp_extensions": extensions}
     variables = {"lifecycle_port": "COGMENT_LIFECYCLE_PORT", "actor_port": "COGMENT_ACTOR_PORT",
-                 "status_file": "COGMENT_STATUS_FILE"}
+                 "status_file": "COGMENT_STATUS_FILE", "mtasp_extensions": "MTASP_ORCHESTRATOR_EXTENSIONS"}
     argv = [str(VENV_BIN / "mtasp"), "services", "orchestrator"]
     env = dict(env or {})
     if flags:
@@ -65,14 +69,15 @@ class SdkApp:
         return f"grpc://127.0.0.1:{self.port}"
 
 
-def start_sdk_app(log_dir: Path, name: str = "sdk_app", only_actors: bool = False) -> SdkApp:
+def start_sdk_app(log_dir: Path, name: str = "sdk_app", only_actors: bool = False,
+                  env: dict[str, str] | None = None) -> SdkApp:
     from tests.helpers.services import port_open
 
     port = free_port()
     records = Path(log_dir) / f"{name}-records"
     records.mkdir(parents=True, exist_ok=True)
     argv = python_script(SDK_APP, str(port), str(records), *(["--only-actors"] if only_actors else []))
-    process = ServiceProcess(name, argv, log_dir, env={"PYTHONPATH": str(REPO)})
+    process = ServiceProcess(name, argv, log_dir, env={"PYTHONPATH": str(REPO), **(env or {})})
     process.wait_ready(lambda: port_open(port))
     return SdkApp(process, port, records)
 
