@@ -15,7 +15,6 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-import cogment
 import grpc
 
 from mtasp.config.base import ConfigError, from_dict, read_file

@@ -272,7 +272,7 @@ class Stack:
         return {
             "model_registry": [*mtasp, "model_registry", "--port", str(port),
                                "--archive_dir", str(self.run_dir / "registry"), *directory,
-                               *self._retention(), *self._extensions()],
+                               *self._extensions(), *self._retention()],
             "orchestrator": [*mtasp, "orchestrator", "--lifecycle_port", str(port), "--actor_port", str(port),
                              "--log_level", "warning", *directory, *self._extensions()],
             "environment": [*python_module("mtasp.app.environment"), "--port", str(port),
