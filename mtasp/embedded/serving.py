@@ -6,9 +6,11 @@ import asyncio
 import contextlib
 import os
 import signal
-from collections.abc import Awaitable, Callable, Iterable
+from collections.abc import Awaitable, Callable, Iterable, Mapping
 
 import grpc
+
+from mtasp.errors import UserError
 
 # Services bind to loopback unless told otherwise (e.g. MTASP_BIND_HOST=0.0.0.0 in a container).
 DEFAULT_BIND_HOST = "127.0.0.1"
@@ -117,3 +119,19 @@ async def serve_until_signal(server: grpc.aio.Server,
     if on_stop is not None:
         await on_stop()
     await server.stop(grace_s)
+
+
+def parse_extensions(text: str, known: Mapping[str, str]) -> frozenset[str]:
+    """``--mtasp_extensions`` of an embedded service: ``a,b`` or ``all`` -> the set of names.
+
+    ``known`` maps each of the service's differences from the official one to its description;
+    an unknown name is a :class:`~mtasp.errors.UserError` listing the known ones.
+    """
+    names = {name.strip() for name in text.split(",") if name.strip()}
+    if names == {"all"}:
+        return frozenset(known)
+    unknown = sorted(names - set(known))
+    if unknown:
+        raise UserError(f"--mtasp_extensions: unknown {', '.join(unknown)}"
+                        f" (known: all, {', '.join(known)})")
+    return frozenset(names)

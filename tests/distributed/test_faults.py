@@ -31,7 +31,6 @@ from pathlib import Path
 
 import pytest
 
-from mtasp.cli import main
 from tests.distributed.test_crash_safety import (
     RUN,
     finish,
@@ -41,26 +40,11 @@ from tests.distributed.test_crash_safety import (
     wait_for_episodes,
 )
 from tests.distributed.test_end_to_end import rows
+from tests.helpers.cli import assert_one_line_error, cli
 from tests.helpers.services import REPO, VENV_BIN, ServiceProcess, free_port, port_open, wait_until
 
 EPISODES, TEACHERS, GOALS = 6, 2, 2  # as RUN (tests/distributed/test_crash_safety.py)
 PROMPT_S = 90.0  # a fault must end the run well before launcher.publish_timeout_s (300 s)
-
-
-def cli(capsys, *argv: str) -> subprocess.CompletedProcess:
-    """``mtasp ARGV`` in this process (the same main() as the console script)."""
-    code = main(list(argv))
-    captured = capsys.readouterr()
-    return subprocess.CompletedProcess(argv, code, captured.out, captured.err)
-
-
-def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
-    assert result.returncode == 2, result.stderr
-    lines = [line for line in result.stderr.strip().splitlines() if "error:" in line]
-    assert len(lines) == 1, result.stderr
-    assert "Traceback" not in result.stderr, result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def assert_whole(run_dir: Path, episodes: int = EPISODES) -> None:

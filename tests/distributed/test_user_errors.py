@@ -9,30 +9,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mtasp.cli import main
 from mtasp.config.base import to_dict
 from mtasp.config.run import load_run_config
+from tests.helpers.cli import assert_one_line_error, cli
 from tests.helpers.services import REPO, free_port
 
 
 def run(*argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *argv], capture_output=True, text=True, cwd=REPO, timeout=timeout)
-
-
-def cli(capsys, *argv: str) -> subprocess.CompletedProcess:
-    """``mtasp ARGV`` in this process (the same main() as the console script)."""
-    code = main(list(argv))
-    captured = capsys.readouterr()
-    return subprocess.CompletedProcess(argv, code, captured.out, captured.err)
-
-
-def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
-    assert result.returncode == 2, result.stderr
-    lines = [line for line in result.stderr.strip().splitlines() if "error:" in line]
-    assert len(lines) == 1, result.stderr
-    assert "Traceback" not in result.stderr, result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 @pytest.mark.parametrize(("args", "fragments"), [

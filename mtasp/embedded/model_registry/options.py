@@ -24,6 +24,7 @@ from mtasp.embedded.model_registry.server import (
     serve,
 )
 from mtasp.embedded.model_registry.storage import ArchiveError
+from mtasp.embedded.serving import parse_extensions
 from mtasp.errors import UserError
 
 T = TypeVar("T")
@@ -113,17 +114,6 @@ def _parse_log_level(text: str) -> str:
     return text.lower()
 
 
-def _extensions(text: str) -> frozenset[str]:
-    names = {name.strip() for name in text.split(",") if name.strip()}
-    if names == {"all"}:
-        return frozenset(EXTENSIONS)
-    unknown = sorted(names - set(EXTENSIONS))
-    if unknown:
-        raise UserError(f"--mtasp_extensions: unknown {', '.join(unknown)}"
-                        f" (known: all, {', '.join(EXTENSIONS)})")
-    return frozenset(names)
-
-
 def options_from_args(args: argparse.Namespace) -> RegistryOptions:
     """Resolve flags, environment and defaults into checked :class:`RegistryOptions`."""
     options = RegistryOptions(
@@ -135,7 +125,7 @@ def options_from_args(args: argparse.Namespace) -> RegistryOptions:
         archive_keep_every=_setting(args, "archive_keep_every", int),
         sent_version_chunk_size=_setting(args, "sent_version_chunk_size", int),
         grpc_reflection=_setting(args, "grpc_reflection", _parse_bool),
-        extensions=_extensions(str(_setting(args, "mtasp_extensions", str))),
+        extensions=parse_extensions(str(_setting(args, "mtasp_extensions", str)), EXTENSIONS),
     )
     if not 0 <= options.port <= 65535:
         raise UserError(f"--port must be between 0 and 65535, not {options.port}")

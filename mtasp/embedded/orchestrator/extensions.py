@@ -9,7 +9,7 @@ each one and the tests that cover both sides.
 
 from __future__ import annotations
 
-from mtasp.errors import UserError
+from mtasp.embedded.serving import parse_extensions as parse_named_extensions
 
 EXTENSIONS: dict[str, str] = {
     "stale_sweep": "look for stale trials (max_inactivity) every second; official: only when trials start"
@@ -25,11 +25,4 @@ EXTENSIONS: dict[str, str] = {
 
 def parse_extensions(text: str) -> frozenset[str]:
     """``a,b`` or ``all`` -> the set of names; an unknown name is a :class:`UserError`."""
-    names = {name.strip() for name in text.split(",") if name.strip()}
-    if names == {"all"}:
-        return frozenset(EXTENSIONS)
-    unknown = sorted(names - set(EXTENSIONS))
-    if unknown:
-        raise UserError(f"--mtasp_extensions: unknown {', '.join(unknown)}"
-                        f" (known: all, {', '.join(EXTENSIONS)})")
-    return frozenset(names)
+    return parse_named_extensions(text, EXTENSIONS)
