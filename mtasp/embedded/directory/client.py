@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import socket
 from dataclasses import dataclass, field
+from typing import Any
 
 import grpc
 from cogment.api import directory_pb2, directory_pb2_grpc
@@ -54,26 +55,26 @@ class DirectoryClient:
 
     async def register(self, request: directory_pb2.RegisterRequest,
                        timeout: float = REGISTER_TIMEOUT_S) -> tuple[int, str]:
-        try:
-            replies = [reply async for reply in self._stub.Register(
-                iter([request]), metadata=self._metadata(), timeout=timeout, wait_for_ready=True)]
-        except grpc.aio.AioRpcError as error:
-            raise DirectoryError(f"directory {self.endpoint}: {_details(error)}") from None
-        if len(replies) != 1 or replies[0].status != directory_pb2.RegisterReply.OK:
-            message = replies[0].error_msg if replies else "no reply"
-            raise DirectoryError(f"Service registration failed [{message}]")
-        return replies[0].service_id, replies[0].secret
+        reply = await self._one_reply(self._stub.Register, request, timeout,
+                                      directory_pb2.RegisterReply.OK, "registration")
+        return reply.service_id, reply.secret
 
     async def deregister(self, service_id: int, secret: str, timeout: float = REGISTER_TIMEOUT_S) -> None:
         request = directory_pb2.DeregisterRequest(service_id=service_id, secret=secret)
+        await self._one_reply(self._stub.Deregister, request, timeout,
+                              directory_pb2.DeregisterReply.OK, "deregistration")
+
+    async def _one_reply(self, call: Any, request: Any, timeout: float, ok: int, what: str) -> Any:
+        """Send ``request`` on the stream ``call``; its one reply, or a :class:`DirectoryError`."""
         try:
-            replies = [reply async for reply in self._stub.Deregister(
+            replies = [reply async for reply in call(
                 iter([request]), metadata=self._metadata(), timeout=timeout, wait_for_ready=True)]
         except grpc.aio.AioRpcError as error:
             raise DirectoryError(f"directory {self.endpoint}: {_details(error)}") from None
-        if len(replies) != 1 or replies[0].status != directory_pb2.DeregisterReply.OK:
+        if len(replies) != 1 or replies[0].status != ok:
             message = replies[0].error_msg if replies else "no reply"
-            raise DirectoryError(f"Service deregistration failed [{message}]")
+            raise DirectoryError(f"Service {what} failed [{message}]")
+        return replies[0]
 
     async def inquire(self, request: directory_pb2.InquireRequest, token: str = "",
                       timeout: float = INQUIRE_TIMEOUT_S,
