@@ -11,6 +11,7 @@ preset: fetch-reach
 set:
   - buffer.hindsight=none
   - curriculum.episodes=150
+  - curriculum.teacher_steps=5     # the config default; the preset's 50 put 91% of goals outside the goal box (tuning seed 101)
   - curriculum.eval_every=10
   - curriculum.eval_episodes=100
   - curriculum.eval_seed=20261215
