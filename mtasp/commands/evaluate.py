@@ -6,9 +6,9 @@ as the run's own evaluations, so the number matches its last ``eval.csv`` row (m
 ``--episodes`` extend that set from the same ``evaluation`` stream); ``--seed`` draws the set a
 run with that seed would use.
 
-``mtasp eval --scripted oracle|random --task driving-block`` scores the driving tasks' bounds
-instead (``mtasp.tasks.driving.oracle``: the reachability oracle, a random policy) on the same
-evaluation turns, with the task preset's ``student_steps``: the oracle and random rows of a table.
+``mtasp eval --scripted oracle|random --task driving-block`` scores a task's bounds instead (the
+task's scripted oracle, :mod:`mtasp.tasks.oracle`, and a random policy) on the same evaluation
+turns, with the task preset's ``student_steps``: the oracle and random rows of a table.
 
 ``--video FILE.gif`` (driving tasks) also draws the first ``--video-goals`` turns: the car,
 its goal, and (for a run) the goals its teachers would set from the same start state.
@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from mtasp.tasks.base import GoalTask
 
 DRIVING_TASKS = ("driving-block", "driving-racetrack")
+SCRIPTED_TASKS = (*DRIVING_TASKS, "fetch-reach")  # the tasks with a preset and a scripted oracle
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agent", choices=["student", "intern"], default="student", help="who to evaluate")
     parser.add_argument("--scripted", choices=["oracle", "random"],
                         help="score a scripted driver instead of a run (needs --task)")
-    parser.add_argument("--task", choices=DRIVING_TASKS, help="the driving task of --scripted")
+    parser.add_argument("--task", choices=SCRIPTED_TASKS, help="the task of --scripted")
     parser.add_argument("--episodes", type=int, help="evaluation turns (default: the run's eval_episodes)")
     parser.add_argument("--seed", type=int, help="draw fresh random goals from this seed")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the result as JSON")
@@ -88,7 +89,7 @@ def _config(args: argparse.Namespace) -> tuple[RunConfig, str]:
             raise UserError("give a RUN_DIR, or --scripted oracle|random with --task (not both)")
         return load_finished_run(args.run_dir), args.agent
     if args.run_dir is not None or args.task is None:
-        raise UserError(f"--scripted {args.scripted} needs --task {'|'.join(DRIVING_TASKS)} and no RUN_DIR")
+        raise UserError(f"--scripted {args.scripted} needs --task {'|'.join(SCRIPTED_TASKS)} and no RUN_DIR")
     return load_run_config(args.task), args.scripted
 
 
@@ -96,9 +97,9 @@ def _driver(args: argparse.Namespace, config: RunConfig,
             task: GoalTask) -> tuple[Actor, list[Actor]]:
     """The driver (Policy-shaped) and, for a run with teachers, its teachers' policies."""
     if args.scripted == "oracle":
-        from mtasp.tasks.driving.oracle import OracleDriver
+        from mtasp.tasks.oracle import make_oracle
 
-        return OracleDriver(task), []
+        return make_oracle(task), []
     if args.scripted == "random":
         from mtasp.learning.policy import RandomPolicy
         from mtasp.seeding import generator

@@ -3,9 +3,10 @@
 It takes ``mtasp train``'s config flags (``--preset``, ``--config``, ``--set``, ``--run-dir``,
 ``--overwrite``, ``--resume``, ``--from-goals``) and writes the same run folder
 (:mod:`mtasp.run.local`), so ``mtasp plot``, ``mtasp eval`` and ``mtasp train --from-goals`` work on
-it. ``--baseline`` picks a baseline at the same goals per episode; ``random_policy`` only
-evaluates uniformly random actions on the run's evaluation goals (one ``eval.csv`` row, no
-training), the floor of every results table.
+it. ``--baseline`` picks a baseline at the same goals per episode. Two of them are scripted
+and only evaluated on the run's evaluation goals (one ``eval.csv`` row, no training):
+``random_policy`` (uniformly random actions, the floor of every results table) and ``oracle``
+(the task's scripted oracle, :mod:`mtasp.tasks.oracle`: the ceiling).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from mtasp.errors import UserError
 from mtasp.run.metrics import read_table
 
 RANDOM_POLICY = "random_policy"
+ORACLE = "oracle"
+SCRIPTED = {RANDOM_POLICY: "a random policy", ORACLE: "the scripted oracle"}
 RANDOM_POLICY_STREAM = 0x72616E64  # "rand": the random policy's actions, a seed path of their own
 
 
@@ -34,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
     parser.add_argument("--run-dir", type=Path, help="the run folder to write (required, except with "
                         "--resume, and with --from-goals: default FROM-offline)")
-    parser.add_argument("--baseline", choices=[*BASELINES, RANDOM_POLICY], default="mtasp",
+    parser.add_argument("--baseline", choices=[*BASELINES, *SCRIPTED], default="mtasp",
                         help="run a baseline at the same goals-per-episode budget")
     parser.add_argument("--from-goals", type=Path, metavar="RUN_DIR",
                         help="train a fresh student, with no teachers, on that run's goals.jsonl (an offline "
@@ -62,9 +65,10 @@ def run(args: argparse.Namespace) -> int:
     if args.run_dir is None:
         raise UserError("--run-dir is required (the run folder to write)")
     prepare_run_dir(args.run_dir, args.overwrite)
-    if args.baseline == RANDOM_POLICY:
-        rate = run_random_policy(baseline_config(config, "no_curriculum"), args.run_dir)
-        print(f"mtasp local: a random policy reaches {rate:.3f} of the evaluation goals", file=sys.stderr)
+    if args.baseline in SCRIPTED:
+        rate = run_scripted_policy(baseline_config(config, "no_curriculum"), args.run_dir, args.baseline)
+        print(f"mtasp local: {SCRIPTED[args.baseline]} reaches {rate:.3f} of the evaluation goals",
+              file=sys.stderr)
         return 0
     run_algorithm1(baseline_config(config, args.baseline), out_dir=args.run_dir, log=not args.quiet)
     return 0
@@ -96,15 +100,17 @@ def resumable_config(args: argparse.Namespace) -> RunConfig:
     return config
 
 
-def run_random_policy(config: RunConfig, run_dir: Path) -> float:
-    """Evaluate uniformly random actions on ``config``'s evaluation goals; one eval.csv row in ``run_dir``."""
+def run_scripted_policy(config: RunConfig, run_dir: Path, which: str = RANDOM_POLICY) -> float:
+    """Evaluate a scripted policy (``random_policy`` or ``oracle``) on ``config``'s evaluation goals;
+    one eval.csv row in ``run_dir``."""
     from mtasp.learning.learner import MTASPLearner
     from mtasp.learning.loop import evaluate
-    from mtasp.learning.policy import RandomPolicy
+    from mtasp.learning.policy import Actor, RandomPolicy
     from mtasp.run.local import LocalRunFolder
     from mtasp.run.metrics import budget_axes
     from mtasp.run.plots import plot_run
     from mtasp.tasks.catalog import make_task
+    from mtasp.tasks.oracle import make_oracle
     from mtasp.trial.plan import evaluation_seeds
 
     task = make_task(config.task)
@@ -114,8 +120,9 @@ def run_random_policy(config: RunConfig, run_dir: Path) -> float:
     started = time.perf_counter()
     try:
         seeds = evaluation_seeds(config)
-        # its own stream (the config's seed, apart from the evaluation goals' namespace)
-        policy = RandomPolicy(task.spec, np.random.default_rng([RANDOM_POLICY_STREAM, config.seed]))
+        # the random policy's own stream: the config's seed, apart from the evaluation goals' namespace
+        actions = np.random.default_rng([RANDOM_POLICY_STREAM, config.seed])
+        policy: Actor = make_oracle(task) if which == ORACLE else RandomPolicy(task.spec, actions)
         rate = evaluate(task, policy, c.eval_episodes, c.student_steps, seeds)
         folder.evaluation({"episode": 0, **budget_axes({}), "wall_s": time.perf_counter() - started,
                            "success_rate": rate})

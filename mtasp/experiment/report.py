@@ -10,12 +10,13 @@ Writes next to the cell results (``RESULTS/``):
   estimate is the mean over seeds with its 95% bootstrap CI (:mod:`mtasp.experiment.stats`).
   A budget to sustained 90% is given only where every seed sustains 90%; otherwise the table
   says how many did.
-* with ``--compare A:B`` (repeatable), a table of differences A - B of final success and
-  AUC, paired by seed (the same seed of both configs, evaluated on the same goals), each
-  with the bootstrap CI of its mean: the direct test of "A beats B";
+* with ``--compare A:B`` (repeatable), a table of differences A - B of final success,
+  AUC and final goal coverage (where both have one: R2), paired by seed (the same seed of
+  both configs, evaluated on the same goals), each with the bootstrap CI of its mean: the
+  direct test of "A beats B";
 * ``report.json``: the same numbers, for scripts.
 * ``success_vs_episodes.png``, ``success_vs_env_steps.png``, ``success_vs_wall_s.png``: mean
-  success with its CI band per config (interns dotted; a random policy as a flat line);
+  success with its CI band per config (interns dotted; the scripted random policy and oracle as flat lines);
   ``coverage_vs_goals.png``: cumulative goal coverage against goals proposed.
 """
 
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
 from mtasp.atomic import atomic_write
 from mtasp.errors import UserError
 from mtasp.experiment.results import read_results
+from mtasp.experiment.spec import SCRIPTED
 from mtasp.experiment.stats import Estimate, aggregate, mean_ci
 
 AXES = {"episode": "episodes (equal goals and updates)", "env_steps": "environment steps, teacher + student",
@@ -43,6 +45,7 @@ AXES = {"episode": "episodes (equal goals and updates)", "env_steps": "environme
 PLOT_FILES = {"episode": "success_vs_episodes.png", "env_steps": "success_vs_env_steps.png",
               "wall_s": "success_vs_wall_s.png"}
 SUSTAINED = "sustained_90"
+PAIRED = ("final_success", "auc_episodes", "final_coverage")  # the numbers --compare differences
 
 Cells = list[tuple[dict[str, Any], list[dict[str, float]], list[dict[str, float]]]]
 
@@ -109,29 +112,41 @@ def paired_differences(groups: dict[str, Cells], pairs: list[tuple[str, str]]) -
     for a, b in pairs:
         left, right = _side(groups, a, f"{a}:{b}"), _side(groups, b, f"{a}:{b}")
         seeds = sorted(set(left) & set(right))
-        out[f"{a} - {b}"] = {"seeds": seeds, **{key: mean_ci([left[k][key] - right[k][key] for k in seeds])
-                                                for key in ("final_success", "auc_episodes")}}
+        estimates = {key: mean_ci(_paired(left, right, seeds, key)) for key in PAIRED}
+        out[f"{a} - {b}"] = {"seeds": seeds, **estimates}
     return out
 
 
-def _side(groups: dict[str, Cells], name: str, pair: str) -> dict[int, dict[str, float]]:
-    """Seed -> final success and AUC of config ``name`` (or of its intern, ``NAME.intern``)."""
+def _paired(left: dict[int, dict[str, float | None]], right: dict[int, dict[str, float | None]],
+            seeds: list[int], key: str) -> list[float]:
+    """The per-seed differences left - right of ``key``, over the seeds where both have it."""
+    out = []
+    for seed in seeds:
+        a, b = left[seed][key], right[seed][key]
+        if a is not None and b is not None:
+            out.append(a - b)
+    return out
+
+
+def _side(groups: dict[str, Cells], name: str, pair: str) -> dict[int, dict[str, float | None]]:
+    """Seed -> the PAIRED numbers of config ``name`` (or of its intern, ``NAME.intern``)."""
     config, intern = (name.removesuffix(".intern"), True) if name.endswith(".intern") else (name, False)
     if config not in groups:
         raise UserError(f"--compare {pair}: no config '{config}' in the results; "
                         f"configs: {', '.join(groups)}")
+    if intern and "intern_final_success" not in groups[config][0][0]:
+        raise UserError(f"--compare {pair}: config '{config}' has no intern")
     prefix = "intern_" if intern else ""
-    try:
-        return {s["seed"]: {key: s[prefix + key] for key in ("final_success", "auc_episodes")}
-                for s, _, _ in groups[config]}
-    except KeyError:
-        raise UserError(f"--compare {pair}: config '{config}' has no intern") from None
+    # an intern proposes no goals: coverage is the run's, compared only between runs
+    return {s["seed"]: {key: None if intern and key == "final_coverage" else s.get(prefix + key)
+                        for key in PAIRED} for s, _, _ in groups[config]}
 
 
 def differences_table(differences: dict[str, dict]) -> str:
-    lines = ["| difference (paired by seed) | seeds | final success | AUC (episodes) |", "|---|---|---|---|"]
+    lines = ["| difference (paired by seed) | seeds | final success | AUC (episodes) | final coverage |",
+             "|---|---|---|---|---|"]
     for name, d in differences.items():
-        cells = [name, str(len(d["seeds"])), _cell(d["final_success"]), _cell(d["auc_episodes"])]
+        cells = [name, str(len(d["seeds"])), *(_cell(d[key]) for key in PAIRED)]
         lines.append(f"| {' | '.join(cells)} |")
     return "\n".join(lines) + "\n"
 
@@ -160,7 +175,7 @@ def plot_axis(groups: dict[str, Cells], axis: str, out: Path) -> None:
             curves = _curves(group, axis, key)
             if not curves:
                 continue
-            if group[0][0]["kind"] == "random":
+            if group[0][0]["kind"] in SCRIPTED:
                 level = mean_ci([y[-1] for _, y in curves]).mean
                 ax.axhline(level, color=color, linestyle="--", label=f"{label} ({level:.2f})")
                 continue

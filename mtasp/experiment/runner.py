@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 from mtasp.config.base import read_file, save_config, to_dict
 from mtasp.errors import UserError
 from mtasp.experiment.results import SUMMARY, collect
-from mtasp.experiment.spec import Cell, ExperimentSpec, cells
+from mtasp.experiment.spec import SCRIPTED, Cell, ExperimentSpec, cells
 from mtasp.run.metrics import read_table
 from mtasp.stack.processes import die_with_parent
 
@@ -86,7 +86,7 @@ def command(grid: Grid, cell: Cell) -> list[str]:
     config_file = run_dir.with_suffix(".yaml")
     config_file.parent.mkdir(parents=True, exist_ok=True)
     save_config(cell.config, config_file)
-    baseline = ["--baseline", "random_policy"] if cell.grid.kind == "random" else []
+    baseline = ["--baseline", cell.grid.baseline] if cell.grid.kind in SCRIPTED else []
     return [*tool, "--config", str(config_file), *fresh, *baseline]
 
 

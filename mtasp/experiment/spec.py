@@ -13,6 +13,7 @@
       - {name: N4, teachers: 4, set: [curriculum.train_intern=true]}
       - {name: no-curriculum, baseline: no_curriculum}
       - {name: random, baseline: random_policy}
+      - {name: oracle, baseline: oracle}   # the task's scripted oracle (mtasp.tasks.oracle): the ceiling
       - {name: N1-offline, offline_from: N1}   # a fresh student on N1's goals.jsonl, same seed
 
 A cell is one config at one seed. Every cell's config is built (and so checked) when the
@@ -32,7 +33,8 @@ from mtasp.config.base import ConfigBase, ConfigError, Range, from_dict, read_fi
 from mtasp.config.run import RunConfig, load_run_config
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-Kind = Literal["train", "random", "offline"]
+Kind = Literal["train", "random", "oracle", "offline"]
+SCRIPTED: tuple[Kind, ...] = ("random", "oracle")  # evaluated once on the evaluation goals, no training
 
 
 @dataclass(frozen=True)
@@ -43,8 +45,9 @@ class GridConfig(ConfigBase):
     """The config's name in tables, plots and the results folder."""
     teachers: int = 0
     """N for MT-ASP (m = goals_per_episode / N); 0 for a baseline or an offline intern."""
-    baseline: Literal["mtasp", "no_curriculum", "random_policy"] = "mtasp"
-    """"no_curriculum": the student on random goals; "random_policy": uniformly random actions."""
+    baseline: Literal["mtasp", "no_curriculum", "random_policy", "oracle"] = "mtasp"
+    """"no_curriculum": the student on random goals; "random_policy": uniformly random actions (the
+    floor); "oracle": the task's scripted oracle (``mtasp.tasks.oracle``, the ceiling)."""
     offline_from: str = ""
     """An offline intern: a fresh student trained on this (earlier) config's goal dataset, same seed."""
     set: tuple[str, ...] = ()
@@ -66,7 +69,9 @@ class GridConfig(ConfigBase):
     def kind(self) -> Kind:
         if self.offline_from:
             return "offline"
-        return "random" if self.baseline == "random_policy" else "train"
+        if self.baseline == "random_policy":
+            return "random"
+        return "oracle" if self.baseline == "oracle" else "train"
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ BASE = {"name": "grid", "preset": "fetch-reach", "set": ["buffer.hindsight=none"
         "configs": [{"name": "N1", "teachers": 1}, {"name": "N4", "teachers": 4},
                     {"name": "none", "baseline": "no_curriculum"},
                     {"name": "random", "baseline": "random_policy"},
+                    {"name": "oracle", "baseline": "oracle"},
                     {"name": "N1-offline", "offline_from": "N1"}]}
 
 
@@ -69,6 +70,7 @@ def test_the_runner_builds_each_cells_command(tmp_path: Path) -> None:
     config_file = Path(fresh[fresh.index("--config") + 1])
     assert yaml.safe_load(config_file.read_text())["curriculum"]["n_teachers"] == 4
     assert command(grid, by_key["random/seed1"])[-2:] == ["--baseline", "random_policy"]
+    assert command(grid, by_key["oracle/seed1"])[-2:] == ["--baseline", "oracle"]
     stacked = Grid(spec, grid.results, grid.work, stack=True)
     assert command(stacked, by_key["N4/seed1"])[3] == "train"
     assert command(stacked, by_key["none/seed1"])[3] == "local"      # the stack runs teachers only

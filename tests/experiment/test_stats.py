@@ -57,19 +57,20 @@ def test_curves_on_different_budgets_meet_on_a_grid_that_stops_at_the_shortest()
     assert mean.tolist() == pytest.approx([0.0, (0.25 + 0.5) / 2, (0.5 + 1.0) / 2])
 
 
-def _fake_run(folder: Path, success: list[float], intern: list[float] | None = None) -> Path:
+def _fake_run(folder: Path, success: list[float], intern: list[float] | None = None,
+              coverage: float = 0.01) -> Path:
     """A run folder as mtasp local leaves it: evaluations every 10 episodes, 16 goals each."""
     folder.mkdir(parents=True)
     (folder / "config.yaml").write_text("task: fetch-reach\n")
     log = MetricsLog(folder, tensorboard=False)
     for i, rate in enumerate(success):
         row = {"episode": 10 * i, "goals_proposed": 160 * i, "env_steps": 1000 * i, "wall_s": 2.0 * i,
-               "cpu_s": 180.0 * i, "success_rate": rate, "goal_coverage": 0.01 * i}
+               "cpu_s": 180.0 * i, "success_rate": rate, "goal_coverage": coverage * i}
         if intern is not None:
             row["intern_success_rate"] = intern[i]
         log.add("eval", row)
         if i:
-            log.add("metrics", {"episode": 10 * i, "trials": 160, "coverage": 0.01 * i})
+            log.add("metrics", {"episode": 10 * i, "trials": 160, "coverage": coverage * i})
     log.close()
     return folder
 
@@ -83,7 +84,7 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
         run = _fake_run(tmp_path / "runs" / f"r{seed}", curve, intern=[0.0, 0.2, 0.4, 0.6, 0.8])
         collect(Cell(rising, seed, None, order=0), run, results / "rising" / f"seed{seed}")
         late = [0.0, 0.95, 0.5, 0.5 if seed == 0 else 0.95, 0.6 if seed == 0 else 0.91]
-        run = _fake_run(tmp_path / "runs" / f"f{seed}", late)
+        run = _fake_run(tmp_path / "runs" / f"f{seed}", late, coverage=0.005)
         collect(Cell(flaky, seed, None, order=1), run, results / "flaky" / f"seed{seed}")
     assert len(read_results(results)) == 10
     summary = json.loads((results / "rising" / "seed0" / "summary.json").read_text())
@@ -102,8 +103,11 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     difference = numbers["differences"]["rising - flaky"]
     assert difference["seeds"] == [0, 1, 2, 3, 4]
     assert difference["final_success"]["mean"] == pytest.approx(1.0 - (0.6 + 4 * 0.91) / 5)
-    gap = numbers["differences"]["rising.intern - rising"]["final_success"]
-    assert (gap["mean"], gap["low"], gap["high"]) == pytest.approx((-0.2, -0.2, -0.2))
+    assert difference["final_coverage"]["mean"] == pytest.approx(0.04 - 0.02)   # R2: paired by seed too
+    gap = numbers["differences"]["rising.intern - rising"]
+    assert (gap["final_success"]["mean"], gap["final_success"]["low"], gap["final_success"]["high"]) \
+        == pytest.approx((-0.2, -0.2, -0.2))
+    assert gap["final_coverage"]["n"] == 0                                   # an intern proposes no goals
     with pytest.raises(UserError, match="config 'flaky' has no intern"):
         write_report(results, compare=[("flaky.intern", "rising")])
     table = report.read_text()

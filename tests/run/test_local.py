@@ -74,6 +74,19 @@ def test_random_policy_is_one_evaluation_without_training(tmp_path: Path) -> Non
     assert not (run / "checkpoint").exists()
 
 
+def test_the_oracle_baseline_is_the_ceiling_of_fetchreach(tmp_path: Path) -> None:
+    pytest.importorskip("gymnasium_robotics")
+    rates = {}
+    for baseline in ("oracle", "random_policy"):
+        run = tmp_path / baseline
+        assert main(["local", "--preset", "fetch-reach-quick", "--run-dir", str(run), "--baseline", baseline,
+                     *FETCH, "--set=curriculum.eval_episodes=20"]) == 0
+        (row,) = read_table(run, "eval")
+        rates[baseline] = float(row["success_rate"])
+    assert rates["oracle"] == 1.0            # a straight reach gets every goal of the box in 50 steps
+    assert rates["random_policy"] < 0.5      # the same 20 goals: only those near the start
+
+
 def test_the_random_policy_draws_from_its_own_generator_not_the_goals() -> None:
     policy = RandomPolicy(ToyTask().spec, np.random.default_rng(1))
     # evaluate() hands each turn a generator seeded like its goal: the actions must not follow it

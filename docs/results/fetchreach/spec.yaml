@@ -27,5 +27,6 @@ configs:
   - {name: N16, teachers: 16, set: [curriculum.train_intern=true]}
   - {name: no-curriculum, baseline: no_curriculum}
   - {name: random-policy, baseline: random_policy}
+  - {name: oracle, baseline: oracle}     # the ceiling: a straight reach at the goal (mtasp.tasks.oracle)
   - {name: N1-offline, offline_from: N1}
   - {name: N8-offline, offline_from: N8}
