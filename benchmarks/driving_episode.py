@@ -1,15 +1,19 @@
-"""What a driving episode of Algorithm 1 costs in process: the old preset and the validated one side by side.
+"""A driving episode of Algorithm 1 in process: the old preset, the validated one, and today's loop.
 
 An episode is N * m training turns (teacher phase, then the student's attempt) followed by
 the learner's updates. For each variant this plays ``--episodes`` episodes with the in-process
-actors (``mtasp.learning.loop.collect_rollout``, the same TurnMachine as the Cogment
-environment) and reports, per episode after the first (which only fills the buffers):
-environment steps (teacher, student), updates (student, teachers), and the wall time of the
-rollouts and of the updates. Variants run interleaved, one episode each in turn, so machine
-load hits them alike.
+actors (the same TurnMachine as the Cogment environment) and reports, per episode after the
+first (which only fills the buffers): environment steps (teacher, student), updates (student,
+teachers), and the wall time of the rollouts and of the updates. Variants run interleaved, one
+episode each in turn, so machine load hits them alike.
 
-* ``before``: the presets as issue 12 found them (100 teacher and 100 student steps, discount 0.98);
-* ``validated``: the presets now (horizons chosen from the oracle, ``benchmarks/driving_oracle.py``).
+* ``before``: the presets as issue 12 found them (100 teacher and 100 student steps, discount
+  0.98), played as then: rollouts one after another (``collect_rollout``), agents updated one by one;
+* ``validated``: the validated horizons (chosen from the oracle, ``benchmarks/driving_oracle.py``),
+  played the same way;
+* ``affordable``: the validated preset as ``mtasp local`` plays it now: the episode's rollouts in
+  lockstep, one batched forward pass per role per step (``mtasp.learning.rollouts``), and the
+  agents of one architecture updated as one stacked computation (``mtasp.learning.stacked``).
 
 Usage: ``python benchmarks/driving_episode.py [--task driving-block] [--episodes 3] [--json FILE]``.
 """
@@ -23,13 +27,14 @@ import time
 
 from mtasp.config.run import load_run_config
 from mtasp.learning.learner import MTASPLearner, teacher_name
-from mtasp.learning.loop import collect_rollout
+from mtasp.learning.loop import _Actors, _lane_tasks, _play_episode, collect_rollout
 from mtasp.learning.policy import Policy
 from mtasp.seeding import derive_seed, generator
 from mtasp.tasks.catalog import make_task
 
 BEFORE = ["curriculum.teacher_steps=100", "curriculum.student_steps=100", "td3.discount=0.98"]
 BEFORE_RACETRACK = ["curriculum.teacher_steps=150", "curriculum.student_steps=150", "td3.discount=0.98"]
+ONE_BY_ONE = ["lockstep_rollouts=false", "stack_updates=false"]   # the loop as issue 12 found it
 
 
 class Variant:
@@ -44,21 +49,15 @@ class Variant:
                          for n, a in self.learner.agents.items()}
         self.rng = generator(self.config.seed, "in-process-play")
         self.rows: list[dict] = []
+        # lockstep: the loop's own actors, one simulator per rollout (none: one after another)
+        lanes = _lane_tasks(self.config, lambda: make_task(self.config.task), None)
+        self.actors = _Actors(self.learner, lanes) if lanes else None
 
     def episode(self, index: int) -> dict:
-        for name, policy in self.policies.items():
-            policy.load_bytes(self.learner.policy_bytes(name))
         c, counters = self.config.curriculum, self.learner.counters
         before = dict(counters)
         start = time.perf_counter()
-        for i in range(c.n_teachers * c.goals_per_teacher):
-            k = i // c.goals_per_teacher
-            seed = derive_seed(self.config.seed, "train-trials", index, i)
-            sigma = self.config.td3.exploration_sigma
-            rollout = collect_rollout(self.task, self.policies[teacher_name(k)], self.policies["student"], c,
-                                      seed=seed, rng=self.rng, explore_sigma=sigma, teacher_index=k,
-                                      episode=index)
-            self.learner.observe(rollout)
+        self._play(index)
         rollouts_s = time.perf_counter() - start
         start = time.perf_counter()
         self.learner.update()
@@ -73,11 +72,30 @@ class Variant:
                 "student_updates": delta("student_updates"), "teacher_updates": teacher_updates,
                 "rollouts_s": rollouts_s, "updates_s": updates_s, "episode_s": rollouts_s + updates_s}
 
+    def _play(self, index: int) -> None:
+        """The episode's N * m turns, observed by the learner."""
+        if self.actors is not None:
+            self.actors.sync()
+            _play_episode(self.task, self.actors, self.config, index, self.rng, [])
+            return
+        for name, policy in self.policies.items():
+            policy.load_bytes(self.learner.policy_bytes(name))
+        c = self.config.curriculum
+        for i in range(c.n_teachers * c.goals_per_teacher):
+            k = i // c.goals_per_teacher
+            seed = derive_seed(self.config.seed, "train-trials", index, i)
+            sigma = self.config.td3.exploration_sigma
+            rollout = collect_rollout(self.task, self.policies[teacher_name(k)], self.policies["student"], c,
+                                      seed=seed, rng=self.rng, explore_sigma=sigma, teacher_index=k,
+                                      episode=index)
+            self.learner.observe(rollout)
+
     def summary(self) -> dict:
         c = self.config.curriculum
         rows = self.rows[1:] or self.rows  # the first episode fills the buffers
         median = {key: statistics.median(row[key] for row in rows) for key in rows[0]}
-        return {"overrides": self.overrides, "teacher_steps": c.teacher_steps,
+        return {"overrides": self.overrides, "lockstep_rollouts": self.config.lockstep_rollouts,
+                "stack_updates": self.config.stack_updates, "teacher_steps": c.teacher_steps,
                 "student_steps": c.student_steps,
                 "discount": self.config.td3.discount, "goals_per_episode": c.n_teachers * c.goals_per_teacher,
                 "episodes_measured": len(rows), "median_per_episode": median,
@@ -93,13 +111,16 @@ def main() -> None:
     parser.add_argument("--json", help="write the results to this file")
     args = parser.parse_args()
     before = BEFORE if args.task == "driving-block" else BEFORE_RACETRACK
-    variants = [Variant("before", args.task, before), Variant("validated", args.task, [])]
+    variants = [Variant("before", args.task, [*before, *ONE_BY_ONE]),
+                Variant("validated", args.task, ONE_BY_ONE), Variant("affordable", args.task, [])]
     for index in range(args.episodes):
         for variant in variants:
             variant.rows.append(variant.episode(index))
     report = {"task": args.task, "variants": {v.name: v.summary() for v in variants}}
-    old, new = (report["variants"][n]["median_per_episode"]["episode_s"] for n in ("before", "validated"))
+    old, new, now = (report["variants"][n]["median_per_episode"]["episode_s"]
+                     for n in ("before", "validated", "affordable"))
     report["validated_over_before_wall"] = new / old
+    report["validated_over_affordable_wall"] = new / now  # what lockstep + stacking save per episode
     for name, summary in report["variants"].items():
         m = summary["median_per_episode"]
         print(f"{name:10s} env steps {m['teacher_env_steps'] + m['student_env_steps']:6.0f}  "

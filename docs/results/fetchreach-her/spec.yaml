@@ -2,13 +2,15 @@
 # with hindsight relabelling on (buffer.hindsight=future, 4 relabelled copies), against
 # TD3+HER without curriculum: the comparison a user would actually face.
 #   mtasp experiment run docs/results/fetchreach-her/spec.yaml --jobs 2
-# Everything else as ../fetchreach/spec.yaml: the same base, episodes, updates per episode,
-# evaluation goals (eval_seed) and reported seeds.
+# Everything else as ../fetchreach/spec.yaml: the same base, updates per episode, evaluation
+# goals (eval_seed) and reported seeds. Cut to fit one sitting of 2 cores, fixed before it ran:
+# 80 episodes (hindsight learns in tens of episodes) and N in {1, 4, 16} (the ends and the
+# paper's N = 4; N = 2 and 8 can be added here and the grid resumed).
 name: fetchreach-her
 preset: fetch-reach
 set:
   - buffer.hindsight=future
-  - curriculum.episodes=100
+  - curriculum.episodes=80
   - curriculum.teacher_steps=5     # the config default; the preset's 50 put 91% of goals outside the goal box (tuning seed 101)
   - curriculum.eval_every=10
   - curriculum.eval_episodes=100
@@ -19,8 +21,6 @@ seeds: [1, 2, 3, 4, 5]
 tuning_seeds: [101, 102]
 configs:
   - {name: N1-her, teachers: 1}
-  - {name: N2-her, teachers: 2}
   - {name: N4-her, teachers: 4}
-  - {name: N8-her, teachers: 8}
   - {name: N16-her, teachers: 16}
   - {name: TD3-HER, baseline: no_curriculum}
