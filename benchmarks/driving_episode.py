@@ -26,9 +26,10 @@ import statistics
 import time
 
 from mtasp.config.run import load_run_config
-from mtasp.learning.learner import MTASPLearner, teacher_name
+from mtasp.learning.learner import MTASPLearner
 from mtasp.learning.loop import _Actors, _lane_tasks, _play_episode, collect_rollout
 from mtasp.learning.policy import Policy
+from mtasp.roles import teacher_name
 from mtasp.seeding import derive_seed, generator
 from mtasp.tasks.catalog import make_task
 

@@ -14,6 +14,11 @@ ROLES: tuple[Role, ...] = get_args(Role)
 LEARNERS: tuple[Role, ...] = tuple(role for role in ROLES if role != "teacher")
 
 
+def teacher_name(index: int) -> str:
+    """The agent name of teacher ``index`` (0-based): its learner, model and actor name."""
+    return f"teacher/{index}"
+
+
 def learners(with_intern: bool) -> tuple[Role, ...]:
     """The learners of a turn: the student, then the intern if it plays."""
     return LEARNERS if with_intern else ("student",)

@@ -13,9 +13,9 @@ import cogment
 
 from mtasp.config.base import to_dict
 from mtasp.config.run import RunConfig
-from mtasp.learning.learner import teacher_name
 from mtasp.learning.rewards import RewardTable
 from mtasp.roles import learners as learner_roles
+from mtasp.roles import teacher_name
 from mtasp.sdk.model_sync import Announcement, model_id
 from mtasp.spec import cog_settings, pb
 from mtasp.tasks.base import TaskSpec

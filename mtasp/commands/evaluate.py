@@ -106,8 +106,9 @@ def _driver(args: argparse.Namespace, config: RunConfig,
 
         seed = config.seed if args.seed is None else args.seed
         return RandomPolicy(task.spec, generator(seed, "actions")), []
-    from mtasp.learning.learner import MTASPLearner, teacher_name
+    from mtasp.learning.learner import MTASPLearner
     from mtasp.learning.policy import Policy
+    from mtasp.roles import teacher_name
 
     learner = MTASPLearner(task.spec, config.algorithm(), success_fn=task.is_success)
     if args.agent not in learner.agents:

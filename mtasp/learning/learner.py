@@ -30,14 +30,10 @@ from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn, make_success_fn
 from mtasp.learning.stacked import StackedTD3
 from mtasp.learning.td3 import TensorBatch
-from mtasp.roles import ROLES
+from mtasp.roles import ROLES, teacher_name
 from mtasp.seeding import seed_sequence
 from mtasp.tasks.base import TaskSpec
 from mtasp.trial.rollout import Phase, Rollout
-
-
-def teacher_name(index: int) -> str:
-    return f"teacher/{index}"
 
 
 def stack_groups(agents: dict[str, Agent], plan: dict[str, int]) -> list[list[str]]:

@@ -36,7 +36,7 @@ from typing import TypeVar
 import numpy as np
 
 from mtasp.config.algorithm import CurriculumConfig, MTASPConfig
-from mtasp.learning.learner import MTASPLearner, teacher_name
+from mtasp.learning.learner import MTASPLearner
 from mtasp.learning.policy import Actor, Policy
 from mtasp.learning.rollouts import (
     Lane,
@@ -47,6 +47,7 @@ from mtasp.learning.rollouts import (
     training_turn,
 )
 from mtasp.roles import learners as learner_roles
+from mtasp.roles import teacher_name
 from mtasp.run.goal_dataset import GoalRecord
 from mtasp.run.local import LocalRunFolder, LoopState
 from mtasp.run.metrics import budget_axes

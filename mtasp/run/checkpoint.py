@@ -35,20 +35,21 @@ import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from safetensors import SafetensorError
 from safetensors.numpy import load_file as load_arrays
 from safetensors.numpy import save_file as save_arrays
-from safetensors.torch import load_file as load_tensors
-from safetensors.torch import save_file as save_tensors
 
 from mtasp.atomic import atomic_write, recover_directory, replace_directory, staging_dir
 from mtasp.errors import UserError
-from mtasp.learning.learner import MTASPLearner
-from mtasp.learning.replay import ReplayBuffer
+
+if TYPE_CHECKING:  # torch is imported where tensors are saved or loaded: the layout and the
+    import torch  # verification (mtasp.run.resume, what `mtasp train` reads first) start no torch
+
+    from mtasp.learning.learner import MTASPLearner
+    from mtasp.learning.replay import ReplayBuffer
 
 FORMAT = 1
 DIR_NAME = "checkpoint"
@@ -101,6 +102,9 @@ def _file_name(agent: str) -> str:
 def save_checkpoint(run_dir: Path, learner: MTASPLearner, state: TrainerState,
                     buffer_tail: int) -> SaveReport:
     """Write the checkpoint of ``learner`` and ``state`` atomically; the previous one stays until then."""
+    import torch
+    from safetensors.torch import save_file as save_tensors
+
     started = time.perf_counter()
     final = checkpoint_dir(run_dir)
     staging = staging_dir(final)
@@ -141,6 +145,8 @@ def _digest(path: Path) -> dict[str, Any]:
 
 def _optimizer_state(optimizers: dict[str, torch.optim.Optimizer]) -> tuple[dict[str, torch.Tensor], dict]:
     """Optimisers -> (their tensors by ``name/param/key``, the JSON rest: groups and scalar state)."""
+    import torch
+
     tensors: dict[str, torch.Tensor] = {}
     rest: dict[str, Any] = {}
     for name, optimizer in optimizers.items():
@@ -232,6 +238,9 @@ def verify_checkpoint(run_dir: Path) -> dict[str, Any] | None:
 
 def load_checkpoint(run_dir: Path, learner: MTASPLearner) -> TrainerState | None:
     """Restore ``learner`` from ``RUN/checkpoint`` (verified first); the trainer state, or None."""
+    import torch
+    from safetensors.torch import load_file as load_tensors
+
     manifest = verify_checkpoint(run_dir)
     if manifest is None:
         return None

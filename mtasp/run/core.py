@@ -43,8 +43,8 @@ import numpy as np
 from mtasp.atomic import atomic_write
 from mtasp.config.base import to_dict
 from mtasp.config.run import RunConfig
-from mtasp.learning.learner import MTASPLearner, teacher_name
-from mtasp.roles import Role, learners
+from mtasp.learning.learner import MTASPLearner
+from mtasp.roles import Role, learners, teacher_name
 from mtasp.run.checkpoint import DIR_NAME, TrainerState, load_checkpoint, save_checkpoint
 from mtasp.run.figures import GoalFigures
 from mtasp.run.gating import EpisodeGate, TrainedEpisode

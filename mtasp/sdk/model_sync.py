@@ -18,12 +18,14 @@ import struct
 from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mtasp.config.algorithm import NetworkConfig
 from mtasp.errors import UserError
-from mtasp.learning.policy import Policy
 from mtasp.tasks.base import TaskSpec
+
+if TYPE_CHECKING:  # torch only where a policy is built: the launcher reads announcements alone
+    from mtasp.learning.policy import Policy
 
 log = logging.getLogger("mtasp.sdk.model_sync")
 ANNOUNCING_AGENT = "student"
@@ -183,6 +185,8 @@ class PolicyStore:
 
 
 def _build_policy(spec: TaskSpec, role: str, network: NetworkConfig, data: bytes) -> Policy:
+    from mtasp.learning.policy import Policy
+
     policy = Policy(spec, role, network)
     policy.load_bytes(data)
     return policy
