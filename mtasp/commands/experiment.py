@@ -65,10 +65,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_spec(args: argparse.Namespace) -> int:
-    import dataclasses
-
     from mtasp.experiment.runner import Grid, run_grid
-    from mtasp.experiment.spec import cells, load_spec
+    from mtasp.experiment.spec import load_spec
 
     if args.jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {args.jobs}")
@@ -78,13 +76,11 @@ def run_spec(args: argparse.Namespace) -> int:
         if unknown:
             raise UserError(f"--only {unknown[0]}: no such config in {args.spec}; configs: "
                             f"{', '.join(grid.name for grid in spec.configs)}")
-        spec = dataclasses.replace(spec, configs=tuple(g for g in spec.configs if g.name in args.only
-                                                       or any(g.name == o.offline_from for o in spec.configs
-                                                              if o.name in args.only)))
     work = args.work or Path("runs/experiments") / spec.name
-    grid = Grid(spec, args.results or args.spec.parent / "cells", work, stack=args.stack)
+    grid = Grid(spec, args.results or args.spec.parent / "cells", work, stack=args.stack,
+                only=tuple(args.only))
     if args.dry_run:
-        for cell in cells(spec):
+        for cell in grid.cells():
             print(f"{cell.key:28s} {_dry_run_line(grid, cell)}")
         return 0
     code = run_grid(grid, args.jobs, progress=not args.no_progress)

@@ -17,7 +17,11 @@ Writes next to the cell results (``RESULTS/``):
 * ``report.json``: the same numbers, for scripts.
 * ``success_vs_episodes.png``, ``success_vs_env_steps.png``, ``success_vs_wall_s.png``: mean
   success with its CI band per config (interns dotted; the scripted random policy and oracle as flat lines);
-  ``coverage_vs_goals.png``: cumulative goal coverage against goals proposed.
+  ``coverage_vs_goals.png``: cumulative goal coverage against goals proposed;
+  ``summary.png``: the end of the run per config, in spec order (R1-R3 at a glance): final
+  success and AUC of the student, the intern's final success (an offline config's student *is*
+  an offline intern) and the final goal coverage, each a mean with its CI bar; the scripted
+  floor and ceiling as lines.
 """
 
 from __future__ import annotations
@@ -212,13 +216,62 @@ def plot_coverage(groups: dict[str, Cells], out: Path) -> None:
     _save(figure, ax, out)
 
 
-def _save(figure: Figure, ax: Axes, out: Path) -> None:
+SUMMARY_PANELS = (("final_success", "student final success"), ("auc_episodes", "student AUC (episodes)"),
+                  ("intern_final_success", "intern final success"), ("final_coverage", "final goal coverage"))
+
+
+def plot_summary(numbers: dict[str, dict[str, Any]], out: Path) -> None:
+    """The end of the run per config (see the module docstring), one panel per number."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    figure, axes = plt.subplots(1, len(SUMMARY_PANELS), figsize=(4 * len(SUMMARY_PANELS), 4.2))
+    scripted = {name: s for name, s in numbers.items() if s["kind"] in SCRIPTED}
+    learners = [name for name, s in numbers.items() if s["kind"] not in SCRIPTED]
+    for ax, (key, title) in zip(axes, SUMMARY_PANELS, strict=True):
+        for position, name in enumerate(learners):
+            estimate = _summary_estimate(numbers[name], key)
+            if estimate is not None and estimate.n:
+                ax.errorbar([position], [estimate.mean], yerr=[[estimate.mean - estimate.low],
+                                                              [estimate.high - estimate.mean]],
+                            fmt="o", color="C0", capsize=4)
+        if key in ("final_success", "auc_episodes", "intern_final_success"):
+            for index, (name, s) in enumerate(scripted.items()):
+                level = s["final_success"].mean
+                ax.axhline(level, color=f"C{index + 1}", linestyle="--", label=f"{name} ({level:.2f})")
+        ax.set_xticks(range(len(learners)), learners, rotation=45, ha="right", fontsize=8)
+        ax.set(title=title, ylim=(-0.02, 1.02))
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize=7)
+    figure.suptitle("At the end of the run (mean, 95% bootstrap CI over seeds)")
+    figure.tight_layout()
+    _write_png(figure, out)
+
+
+def _summary_estimate(stats: dict[str, Any], key: str) -> Estimate | None:
+    """``key`` of one config for the summary plot: an offline config's student is an intern."""
+    if stats["kind"] == "offline":
+        if key == "intern_final_success":
+            return stats["final_success"]
+        return stats[key] if key == "final_coverage" else None
+    value = stats.get(key)
+    return value if isinstance(value, Estimate) else None
+
+
+def _save(figure: Figure, ax: Axes, out: Path) -> None:
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best", fontsize=8)
     figure.tight_layout()
+    _write_png(figure, out)
+
+
+def _write_png(figure: Figure, out: Path) -> None:
+    import matplotlib.pyplot as plt
+
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=100)
     plt.close(figure)
@@ -249,6 +302,7 @@ def write_report(results: Path, out: Path | None = None,
     for axis in AXES:
         plot_axis(groups, axis, out / PLOT_FILES[axis])
     plot_coverage(groups, out / "coverage_vs_goals.png")
+    plot_summary({name: s for name, s in numbers.items() if name != "differences"}, out / "summary.png")
     return out / "report.md"
 
 

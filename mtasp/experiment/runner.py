@@ -51,7 +51,16 @@ class Grid:
     results: Path
     work: Path
     stack: bool = False
+    only: tuple[str, ...] = ()
+    """Run only these configs (and the sources of their offline cells); empty: every config."""
     failed: dict[str, str] = field(default_factory=dict)
+
+    def cells(self) -> list[Cell]:
+        """The cells to run, each keeping its config's place in the whole spec (tables follow it)."""
+        if not self.only:
+            return cells(self.spec)
+        wanted = set(self.only) | {g.offline_from for g in self.spec.configs if g.name in self.only}
+        return [cell for cell in cells(self.spec) if cell.grid.name in wanted]
 
     def run_dir(self, cell: Cell) -> Path:
         return self.work / cell.grid.name / f"seed{cell.seed}"
@@ -123,8 +132,8 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
     from tqdm import tqdm
 
     check_configs(grid)
-    todo = [cell for cell in cells(grid.spec) if not grid.done(cell)]
-    total = len(cells(grid.spec))
+    todo = [cell for cell in grid.cells() if not grid.done(cell)]
+    total = len(grid.cells())
     bar = tqdm(total=total, initial=total - len(todo), unit="cell", desc=grid.spec.name, disable=not progress)
     running: dict[int, tuple[Cell, subprocess.Popen]] = {}
     try:

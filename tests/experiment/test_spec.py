@@ -99,3 +99,16 @@ def test_results_of_another_config_are_refused_by_name(tmp_path: Path) -> None:
     edited = load_spec(_write(tmp_path, set=["buffer.hindsight=future"]))
     with pytest.raises(UserError, match=r"results/N4/seed1/config.yaml is not the config the spec gives"):
         check_configs(Grid(edited, grid.results, grid.work))
+
+
+def test_only_some_configs_keep_their_place_in_the_whole_spec(tmp_path: Path) -> None:
+    from mtasp.experiment.runner import Grid
+
+    spec = load_spec(_write(tmp_path))
+    order = {cell.grid.name: cell.order for cell in cells(spec)}
+    some = Grid(spec, tmp_path / "results", tmp_path / "work", only=("random", "N1-offline"))
+    picked = some.cells()
+    # an offline config brings its source; results made this way sort as in a full run
+    assert sorted({cell.grid.name for cell in picked}) == ["N1", "N1-offline", "random"]
+    assert all(cell.order == order[cell.grid.name] for cell in picked)
+    assert len(Grid(spec, some.results, some.work).cells()) == len(cells(spec))

@@ -117,5 +117,5 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     assert "4/5 seeds reach it" in table
     assert table.index("| rising") < table.index("| flaky")                # the spec's order
     for name in ("success_vs_episodes.png", "success_vs_env_steps.png", "success_vs_wall_s.png",
-                 "coverage_vs_goals.png"):
+                 "coverage_vs_goals.png", "summary.png"):
         assert (results / name).stat().st_size > 0
