@@ -3,14 +3,14 @@
 # TD3+HER without curriculum: the comparison a user would actually face.
 #   mtasp experiment run docs/results/fetchreach-her/spec.yaml --jobs 2
 # Everything else as ../fetchreach/spec.yaml: the same base, updates per episode, evaluation
-# goals (eval_seed) and reported seeds. Cut to fit one sitting of 2 cores, fixed before it ran:
-# 80 episodes (hindsight learns in tens of episodes) and N in {1, 4, 16} (the ends and the
-# paper's N = 4; N = 2 and 8 can be added here and the grid resumed).
+# goals (eval_seed) and reported seeds. Cut to fit one sitting of 2 cores after the first
+# table, fixed before it ran: 60 episodes (hindsight learns in tens of episodes) and N in
+# {1, 4} (ASP and the paper's N = 4); N = 2, 8 and 16 can be added here and the grid resumed.
 name: fetchreach-her
 preset: fetch-reach
 set:
   - buffer.hindsight=future
-  - curriculum.episodes=80
+  - curriculum.episodes=60
   - curriculum.teacher_steps=5     # the config default; the preset's 50 put 91% of goals outside the goal box (tuning seed 101)
   - curriculum.eval_every=10
   - curriculum.eval_episodes=100
@@ -22,5 +22,4 @@ tuning_seeds: [101, 102]
 configs:
   - {name: N1-her, teachers: 1}
   - {name: N4-her, teachers: 4}
-  - {name: N16-her, teachers: 16}
   - {name: TD3-HER, baseline: no_curriculum}
