@@ -5,7 +5,7 @@
 # Everything else as ../fetchreach/spec.yaml: the same base, updates per episode, evaluation
 # goals (eval_seed) and reported seeds. Cut to fit one sitting of 2 cores after the first
 # table, fixed before it ran: 60 episodes (hindsight learns in tens of episodes) and N in
-# {1, 4} (ASP and the paper's N = 4); N = 2, 8 and 16 can be added here and the grid resumed.
+# {1, 4, 16} (ASP, the paper's N = 4, the most); N = 2 and 8 can be added here and the grid resumed.
 name: fetchreach-her
 preset: fetch-reach
 set:
@@ -22,4 +22,5 @@ tuning_seeds: [101, 102]
 configs:
   - {name: N1-her, teachers: 1}
   - {name: N4-her, teachers: 4}
+  - {name: N16-her, teachers: 16}
   - {name: TD3-HER, baseline: no_curriculum}
