@@ -175,6 +175,68 @@ def _make_env(gym_id: str, env_kwargs: Mapping[str, Any]) -> Any:
     return gym.make(gym_id, disable_env_checker=True, **env_kwargs).unwrapped
 
 
+class FetchObserver:
+    """``env._get_obs()`` of a Fetch env with every MuJoCo id resolved once: the same arrays, bit for bit.
+
+    gymnasium-robotics looks up the site and every robot joint by name at each step (45
+    ``mj_name2id`` calls per observation of FetchReach, a quarter of a step's time) to read
+    the two finger joints it keeps. Here the ids are resolved when the task is built and the
+    arithmetic is the library's, in its order (``MujocoFetchEnv.generate_mujoco_observations``
+    and ``BaseFetchEnv._get_obs`` of the pinned 1.4.2; ``tests/tasks/test_robotics.py`` checks
+    the equality on random trajectories of every Fetch task).
+    """
+
+    def __init__(self, env: Any, mujoco: Any) -> None:
+        from gymnasium_robotics.utils import rotations
+
+        model = env.model
+        self._env, self._mujoco, self._rotations = env, mujoco, rotations
+        robot = [name for name in env._model_names.joint_names if name.startswith("robot")]
+        fingers = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in robot[-2:]]
+        self._finger_qpos = np.array([model.jnt_qposadr[j] for j in fingers])
+        self._finger_qvel = np.array([model.jnt_dofadr[j] for j in fingers])
+        self._grip = self._site("robot0:grip")
+        self._object = self._site("object0") if env.has_object else None
+        self._dt = env.n_substeps * model.opt.timestep
+
+    def _site(self, name: str) -> int:
+        site = self._mujoco.mj_name2id(self._env.model, self._mujoco.mjtObj.mjOBJ_SITE, name)
+        if site == -1:
+            raise TypeError(f"the env has no site '{name}': not a Fetch model")
+        return int(site)
+
+    def _velocity(self, site: int, rotational: bool = False) -> np.ndarray:
+        jacobian = np.zeros((3, self._env.model.nv))
+        if rotational:
+            self._mujoco.mj_jacSite(self._env.model, self._env.data, None, jacobian, site)
+        else:
+            self._mujoco.mj_jacSite(self._env.model, self._env.data, jacobian, None, site)
+        return jacobian @ self._env.data.qvel
+
+    def __call__(self) -> dict[str, np.ndarray]:
+        data = self._env.data
+        grip_pos = data.site_xpos[self._grip]
+        grip_velp = self._velocity(self._grip) * self._dt
+        gripper_state = data.qpos[self._finger_qpos]
+        gripper_vel = data.qvel[self._finger_qvel] * self._dt
+        if self._object is None:
+            object_pos = object_rot = object_velp = object_velr = object_rel_pos = np.zeros(0)
+            achieved = grip_pos.copy()
+        else:
+            object_pos = data.site_xpos[self._object]
+            object_rot = self._rotations.mat2euler(data.site_xmat[self._object].reshape(3, 3))
+            object_velp = self._velocity(self._object) * self._dt
+            object_velr = self._velocity(self._object, rotational=True) * self._dt
+            object_rel_pos = object_pos - grip_pos
+            object_velp -= grip_velp
+            achieved = np.squeeze(object_pos.copy())
+        vector = np.concatenate([grip_pos, object_pos.ravel(), object_rel_pos.ravel(), gripper_state,
+                                 object_rot.ravel(), object_velp.ravel(), object_velr.ravel(), grip_velp,
+                                 gripper_vel])
+        return {"observation": vector, "achieved_goal": achieved.copy(),
+                "desired_goal": self._env.goal.copy()}
+
+
 class GymRoboticsTask(GoalTask):
     """A Fetch-structured Gymnasium-Robotics GoalEnv as an exactly restorable goal task."""
 
@@ -187,6 +249,7 @@ class GymRoboticsTask(GoalTask):
         self._mujoco = mujoco
         self._env = _make_env(config.gym_id, {**config.env_kwargs, **env_kwargs})
         self._check_structure()
+        self._observer = FetchObserver(self._env, mujoco)
         self._state_kind = mujoco.mjtState.mjSTATE_INTEGRATION
         self._state_size = mujoco.mj_stateSize(self._env.model, self._state_kind)
         self._state_buffer = np.empty(self._state_size, dtype=np.float64)
@@ -204,7 +267,8 @@ class GymRoboticsTask(GoalTask):
     def _check_structure(self) -> None:
         """Fail early, naming what is missing, when the env is not of the Fetch structure."""
         required = ("model", "data", "goal", "_sample_goal", "_get_obs", "initial_gripper_xpos",
-                    "target_range", "target_offset", "distance_threshold", "has_object")
+                    "target_range", "target_offset", "distance_threshold", "has_object", "n_substeps",
+                    "_model_names", "_set_action", "_mujoco_step", "_step_callback")
         missing = [attr for attr in required if not hasattr(self._env, attr)]
         if missing:
             raise TypeError(f"{self.config.gym_id} is not a Fetch-structured MuJoCo GoalEnv: "
@@ -289,9 +353,18 @@ class GymRoboticsTask(GoalTask):
         )
 
     def step(self, action: np.ndarray) -> TaskObservation:
-        """One control step (``n_substeps`` MuJoCo steps); the action is clipped to [-1, 1]."""
+        """One control step (``n_substeps`` MuJoCo steps); the action is clipped to [-1, 1].
+
+        ``RobotEnv.step`` without what this task does not read (its reward, success and info):
+        the same action, simulation and callback, and the observation from :class:`FetchObserver`.
+        """
         action = check_action(action, self.spec.action)
-        self._cached_obs = self._env.step(action)[0]
+        env = self._env
+        action = np.clip(action, env.action_space.low, env.action_space.high)
+        env._set_action(action)
+        env._mujoco_step(action)
+        env._step_callback()
+        self._cached_obs = None
         return self.observe()
 
     def achieved_goal(self) -> np.ndarray:
@@ -335,7 +408,7 @@ class GymRoboticsTask(GoalTask):
 
     def _raw_obs(self) -> dict[str, np.ndarray]:
         if self._cached_obs is None:
-            self._cached_obs = self._env._get_obs()
+            self._cached_obs = self._observer()
         return self._cached_obs
 
     @contextmanager

@@ -54,6 +54,27 @@ def assert_same_rollout(first: dict[str, np.ndarray], second: dict[str, np.ndarr
         np.testing.assert_array_equal(first[key], second[key], err_msg=key)
 
 
+# --- the lean step and observation ---------------------------------------------------
+
+def test_the_observer_and_the_lean_step_are_the_librarys_bit_for_bit(task: GymRoboticsTask) -> None:
+    """FetchObserver against env._get_obs(), and task.step against env.step, on one trajectory."""
+    start, moves = task.reset(seed=21), actions(21, steps=60)
+    ours = rollout(task, start, moves)
+    task.restore(start)
+    env = task.env
+    theirs = [env._get_obs()] + [env.step(move)[0] for move in moves]
+    for mine, key in (("vectors", "observation"), ("achieved", "achieved_goal")):
+        library = np.stack([o[key] for o in theirs]).astype(np.float32)
+        np.testing.assert_array_equal(ours[mine], library, err_msg=key)
+    task.restore(start)
+    for move in moves:
+        task.step(move)
+        raw, library = task._observer(), env._get_obs()   # float64, before the task's float32 cast
+        for key in ("observation", "achieved_goal", "desired_goal"):
+            assert raw[key].dtype == library[key].dtype
+            np.testing.assert_array_equal(raw[key], library[key], err_msg=key)
+
+
 # --- specs ---------------------------------------------------------------------------
 
 def test_spec_matches_live_env(task: GymRoboticsTask) -> None:
