@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     report_parser.add_argument("--compare", action="append", default=[], metavar="A:B",
                                help="also tabulate A - B (final success, AUC), paired by seed; "
                                     "NAME.intern is config NAME's live intern (repeatable)")
+    report_parser.add_argument("--spec", type=Path,
+                               help="order configs as this spec does (default: RESULTS/../spec.yaml if "
+                                    "there is one)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,9 +62,21 @@ def run(args: argparse.Namespace) -> int:
             if not sep or not a or not b:
                 raise UserError(f"--compare {text!r}: expected A:B, two config names")
             pairs.append((a, b))
-        print(write_report(args.results, args.out, pairs))
+        print(write_report(args.results, args.out, pairs, _spec_order(args.spec, args.results)))
         return 0
     return run_spec(args)
+
+
+def _spec_order(spec: Path | None, results: Path) -> list[str] | None:
+    """The config names of ``spec`` (or of the spec next to ``results``), in its order; None if none."""
+    from mtasp.experiment.spec import load_spec
+
+    if spec is None:
+        beside = results.parent / "spec.yaml"
+        if not beside.is_file():
+            return None
+        spec = beside
+    return [grid.name for grid in load_spec(spec).configs]
 
 
 def run_spec(args: argparse.Namespace) -> int:

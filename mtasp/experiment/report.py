@@ -51,13 +51,21 @@ PLOT_FILES = {"episode": "success_vs_episodes.png", "env_steps": "success_vs_env
 SUSTAINED = "sustained_90"
 PAIRED = ("final_success", "auc_episodes", "final_coverage")  # the numbers --compare differences
 
-Cells = list[tuple[dict[str, Any], list[dict[str, float]], list[dict[str, float]]]]
+Rows = list[dict[str, float]]
+Cells = list[tuple[dict[str, Any], Rows, Rows]]
 
 
-def by_config(found: Cells) -> dict[str, Cells]:
-    """Cells grouped by config name, in the order their configs first appear (spec order)."""
+def by_config(found: Cells, order: list[str] | None = None) -> dict[str, Cells]:
+    """Cells grouped by config name, in ``order`` (the spec's configs now), else in the order each
+    cell's spec had when it ran; configs ``order`` does not name come last."""
+    place = {name: index for index, name in enumerate(order or [])}
+
+    def key(cell: tuple[dict[str, Any], Rows, Rows]) -> tuple[int, int, int]:
+        summary = cell[0]
+        return place.get(summary["config"], len(place)), summary.get("order", 0), summary["seed"]
+
     groups: dict[str, Cells] = defaultdict(list)
-    for cell in sorted(found, key=lambda c: (c[0].get("order", 0), c[0]["seed"])):
+    for cell in sorted(found, key=key):
         groups[cell[0]["config"]].append(cell)
     return dict(groups)
 
@@ -278,15 +286,19 @@ def _write_png(figure: Figure, out: Path) -> None:
     atomic_write(out, buffer.getvalue(), durable=False)
 
 
-def write_report(results: Path, out: Path | None = None,
-                 compare: list[tuple[str, str]] | None = None) -> Path:
-    """Aggregate ``results`` into report.md, report.json and the plots (in ``out``, default ``results``)."""
+def write_report(results: Path, out: Path | None = None, compare: list[tuple[str, str]] | None = None,
+                 order: list[str] | None = None) -> Path:
+    """Aggregate ``results`` into report.md, report.json and the plots (in ``out``, default ``results``).
+
+    ``order``: the configs' order in tables and legends (the spec's; default: the order the
+    cells' spec had when they ran, which a config added later to the spec may have shifted).
+    """
     found = read_results(results)
     if not found:
         raise UserError(f"{results}: no finished cell (no */seed*/summary.json)")
     out = out or results
     out.mkdir(parents=True, exist_ok=True)
-    groups = by_config(found)
+    groups = by_config(found, order)
     numbers = {name: config_stats(group) for name, group in groups.items()}
     cpu = sum(stats["cpu_s_total"] for stats in numbers.values())
     text = ["# Results\n", f"{len(found)} cells from `{results}`; mean over seeds [95% bootstrap CI]. "

@@ -116,6 +116,8 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     assert "| rising | 5 | 1.00 [1.00, 1.00] |" in table
     assert "4/5 seeds reach it" in table
     assert table.index("| rising") < table.index("| flaky")                # the spec's order
+    reordered = write_report(results, tmp_path / "reordered", order=["flaky", "rising"]).read_text()
+    assert reordered.index("| flaky") < reordered.index("| rising")        # the spec's order now
     for name in ("success_vs_episodes.png", "success_vs_env_steps.png", "success_vs_wall_s.png",
                  "coverage_vs_goals.png", "summary.png"):
         assert (results / name).stat().st_size > 0
