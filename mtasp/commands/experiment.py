@@ -43,8 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                help="a results folder (RESULTS/CONFIG/seedK/summary.json)")
     report_parser.add_argument("--out", type=Path, help="where to write the report (default: RESULTS)")
     report_parser.add_argument("--compare", action="append", default=[], metavar="A:B",
-                               help="also tabulate A - B (final success, AUC, final coverage), paired by seed; "
-                                    "NAME.intern is config NAME's live intern (repeatable)")
+                               help="also tabulate A - B (final success, AUC, final coverage), paired by "
+                                    "seed; NAME.intern is config NAME's live intern (repeatable)")
     report_parser.add_argument("--spec", type=Path,
                                help="order configs as this spec does (default: RESULTS/../spec.yaml if "
                                     "there is one)")
