@@ -456,7 +456,10 @@ def _tiny_env(tmp_path: Path, run: dict) -> dict[str, str]:
 @pytest.mark.slow
 def test_compose_services_run_a_training_run_locally(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    exits, stack = run_compose(tmp_path, _tiny_env(tmp_path, TINY_RUN), profiles=("intern",))
+    # Long enough for the intern service (which imports torch) to attach before the run ends: since
+    # the launcher stopped importing torch, a 3-episode run could end first. A margin, not a handshake.
+    longer = {**TINY_RUN, "curriculum": {**TINY_RUN["curriculum"], "episodes": 12}}
+    exits, stack = run_compose(tmp_path, _tiny_env(tmp_path, longer), profiles=("intern",))
     assert exits["trainer"] == 0, f"the trainer did not stop cleanly ({exits})\n{stack.logs(['trainer'])}"
     # The intern profile's service attached to the run, wrote its folder, and left as on a Ctrl-C
     # (its stop signal is SIGINT: status 130, or 0 when the run's end detached it first).
@@ -465,7 +468,7 @@ def test_compose_services_run_a_training_run_locally(tmp_path: Path) -> None:
     assert all(code in (0, -signal.SIGTERM) for code in exits.values()), exits
 
     run_dir = runs / RUN_NAME  # the runs volume holds the run folder, under the run's name
-    curriculum = TINY_RUN["curriculum"]
+    curriculum = longer["curriculum"]
     train_trials = curriculum["episodes"] * curriculum["n_teachers"] * curriculum["goals_per_teacher"]
     assert json.loads((run_dir / "run.json").read_text())["run_id"] == RUN_NAME
     written = yaml.safe_load((run_dir / "config.yaml").read_text())
