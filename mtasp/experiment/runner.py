@@ -132,8 +132,9 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
     from tqdm import tqdm
 
     check_configs(grid)
-    todo = [cell for cell in grid.cells() if not grid.done(cell)]
-    total = len(grid.cells())
+    every = grid.cells()  # builds and checks every cell's config: once
+    todo = [cell for cell in every if not grid.done(cell)]
+    total = len(every)
     bar = tqdm(total=total, initial=total - len(todo), unit="cell", desc=grid.spec.name, disable=not progress)
     running: dict[int, tuple[Cell, subprocess.Popen]] = {}
     try:
