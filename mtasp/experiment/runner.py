@@ -13,7 +13,9 @@ Killed at any moment (Ctrl-C, ``kill -9``: the cells die with the runner), a rer
 * resumes a cell whose run folder has a checkpoint (``--resume``), from that checkpoint;
 * starts the others afresh (a run folder without a checkpoint is replaced).
 
-Offline-intern cells wait for their source cell (same seed), whose run folder's recorded goals they train on.
+Cells run seed-major (every config at the first seed, then the next: a grid stopped between
+sittings is balanced). Offline-intern cells wait for their source cell (same seed), whose run
+folder's recorded goals they train on.
 A failed cell is reported with its log and the others go on; the exit status is then 1.
 A result or run folder made with another config than the spec's now (an edited spec) is
 an error naming it, before anything runs: results of two configs never mix.
@@ -133,7 +135,7 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
 
     check_configs(grid)
     every = grid.cells()  # builds and checks every cell's config: once
-    todo = [cell for cell in every if not grid.done(cell)]
+    todo = sorted((cell for cell in every if not grid.done(cell)), key=lambda c: run_order(grid.spec, c))
     total = len(every)
     bar = tqdm(total=total, initial=total - len(todo), unit="cell", desc=grid.spec.name, disable=not progress)
     running: dict[int, tuple[Cell, subprocess.Popen]] = {}
@@ -161,6 +163,12 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
     for key, reason in grid.failed.items():
         print(f"mtasp experiment: cell {key} failed: {reason}", file=sys.stderr)
     return 1 if grid.failed else 0
+
+
+def run_order(spec: ExperimentSpec, cell: Cell) -> tuple[int, int]:
+    """Seed-major: every config at the first seed, then at the next. A grid completed over several
+    sittings so stops after whole seeds, and the cells done so far pair up in the report."""
+    return spec.seeds.index(cell.seed), cell.order
 
 
 def _ready(grid: Grid, todo: list[Cell], running: dict, jobs: int) -> list[Cell]:

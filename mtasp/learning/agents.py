@@ -22,6 +22,7 @@ from mtasp.config.algorithm import MTASPConfig
 from mtasp.learning.maps import (
     block_or,
     pool_packed,
+    pooled_field,
     pooled_goal_disks,
     unpack_map,
     unpack_pooled,
@@ -130,9 +131,8 @@ class Agent:
         """``transitions`` plus the pooled-map cache its buffer keeps (when the encoder pools)."""
         if self.block == 1 or "map" not in transitions:
             return transitions
-        return {**transitions,
-                "pooled_map": pool_packed(self.spec, self.block, transitions["map"]),
-                "next_pooled_map": pool_packed(self.spec, self.block, transitions["next_map"])}
+        return {**transitions, **{pooled_field(key): pool_packed(self.spec, self.block, transitions[key])
+                                  for key in ("map", "next_map")}}
 
     def vector_input(self, vector: np.ndarray, goal: np.ndarray | None) -> torch.Tensor:
         parts = [vector]
@@ -156,8 +156,8 @@ class Agent:
         disks = None if goal is None else pooled_goal_disks(self.spec.require_map_grid(), goal, self.block)
         out: list[torch.Tensor | None] = []
         for key in keys:
-            if f"pooled_{key}" in data:
-                pooled = unpack_pooled(self.spec, self.block, data[f"pooled_{key}"])
+            if pooled_field(key) in data:
+                pooled = unpack_pooled(self.spec, self.block, data[pooled_field(key)])
             else:
                 pooled = block_or(unpack_map(data[key], self.spec.map_size()), self.block)
             maps = with_goal_channel(self.spec, self.block, pooled, goal, disks)

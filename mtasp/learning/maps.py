@@ -138,6 +138,12 @@ def pool_packed(spec: TaskSpec, block: int, packed: np.ndarray) -> np.ndarray:
     return occupancy.pack_map(block_or(unpack_map(packed, spec.map_size()), block))
 
 
+def pooled_field(key: str) -> str:
+    """The replay field that caches the pooled form of map field ``key``: ``map`` -> ``pooled_map``,
+    ``next_map`` -> ``next_pooled_map`` (the names checkpoints store)."""
+    return key.replace("map", "pooled_map")
+
+
 def unpack_pooled(spec: TaskSpec, block: int, packed: np.ndarray) -> np.ndarray:
     return occupancy.unpack_map(packed, STORED_CHANNELS, network_map_shape(spec, block))
 

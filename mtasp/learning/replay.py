@@ -13,7 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from mtasp.learning.maps import packed_size, pooled_packed_size
+from mtasp.learning.maps import packed_size, pooled_field, pooled_packed_size
 from mtasp.tasks.base import TaskSpec
 
 Transitions = dict[str, np.ndarray]
@@ -46,8 +46,8 @@ def transition_fields(spec: TaskSpec, with_goal: bool,
         fields["map"] = ((packed_size(spec),), np.dtype(np.uint8))
         fields["next_map"] = ((packed_size(spec),), np.dtype(np.uint8))
         if block > 1:
-            fields["pooled_map"] = ((pooled_packed_size(spec, block),), np.dtype(np.uint8))
-            fields["next_pooled_map"] = ((pooled_packed_size(spec, block),), np.dtype(np.uint8))
+            for key in ("map", "next_map"):
+                fields[pooled_field(key)] = ((pooled_packed_size(spec, block),), np.dtype(np.uint8))
     return fields
 
 

@@ -112,3 +112,13 @@ def test_only_some_configs_keep_their_place_in_the_whole_spec(tmp_path: Path) ->
     assert sorted({cell.grid.name for cell in picked}) == ["N1", "N1-offline", "random"]
     assert all(cell.order == order[cell.grid.name] for cell in picked)
     assert len(Grid(spec, some.results, some.work).cells()) == len(cells(spec))
+
+
+def test_the_runner_completes_whole_seeds_first(tmp_path: Path) -> None:
+    """Cells run seed-major, so a grid stopped between sittings holds every config at its first seeds."""
+    from mtasp.experiment.runner import run_order
+
+    spec = load_spec(_write(tmp_path, seeds=[3, 1]))
+    ordered = sorted(cells(spec), key=lambda cell: run_order(spec, cell))
+    assert [cell.key for cell in ordered[:7]] == ["N1/seed3", "N4/seed3", "none/seed3", "random/seed3",
+                                                  "oracle/seed3", "N1-offline/seed3", "N1/seed1"]

@@ -132,3 +132,31 @@ def test_actor_and_learner_see_the_same_map_input() -> None:
     task.set_goal(rollout.goal)
     _, first = observation_inputs(task.spec, "student", task.observe(), block=4)
     assert torch.equal(first[0], cached[0])
+
+
+def test_a_minibatch_reads_both_maps_from_the_pooled_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the cache stored, neither the map nor the next map is pooled again at update time
+    (the next map's cache was once looked up under another name and pooled every minibatch)."""
+    from mtasp.config import MTASPConfig, load_config
+    from mtasp.learning import agents
+    from mtasp.learning.learner import MTASPLearner
+    from mtasp.learning.loop import collect_rollout
+
+    task = ToyTask(with_map=True)
+    config = load_config(MTASPConfig, None, ["task=toy-map", "network.map_pool=4", "buffer.hindsight=none"])
+    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    policies = {name: Policy(task.spec, a.role, config.network) for name, a in learner.agents.items()}
+    rollout = collect_rollout(task, policies["teacher/0"], policies["student"], config.curriculum, seed=1,
+                              rng=np.random.default_rng(0), explore_sigma=0.5)
+    learner.observe(rollout)
+    student = learner.agents["student"]
+    stored = student.buffer.contents()
+    expected = student.to_batch({k: v for k, v in stored.items() if "pooled" not in k})
+
+    def no_pooling(*_: object) -> None:
+        raise AssertionError("a cached map was pooled again")
+
+    monkeypatch.setattr(agents, "block_or", no_pooling)
+    batch = student.to_batch(stored)
+    assert torch.equal(batch.maps, expected.maps)
+    assert torch.equal(batch.next_maps, expected.next_maps)

@@ -11,7 +11,9 @@ td3:
 curriculum:
   n_teachers: 4
   goals_per_teacher: 4
-  episodes: 500
+  # The pilot on tuning seed 101 (docs/results/driving-pilot) learned nothing for 125 episodes, then
+  # 0.56 of 100 random goals by 300; 300 episodes are a 20-30 CPU-minute cell (the grid's setting).
+  episodes: 300
   # Evaluations on 100 goals (the issue's minimum for paired comparisons), every 25 episodes: each
   # costs up to 100 x 300 student steps, so every 10 would double a run's environment steps.
   eval_every: 25
@@ -25,3 +27,8 @@ curriculum:
   student_steps: 300
 launcher:
   trials_in_flight: 8
+checkpoint:
+  # A checkpoint keeps up to buffer_tail (100k) transitions of each of the 6 buffers, up to 290 MB
+  # each with the maps (743 MB after 30 block episodes): written every episode, it took 3.2 of
+  # 9 CPU s per block episode (cProfile). With the evaluations, a killed run loses at most 25 episodes.
+  every: 25

@@ -24,3 +24,8 @@ curriculum:
   student_steps: 400
 launcher:
   trials_in_flight: 8
+checkpoint:
+  # A checkpoint keeps up to buffer_tail (100k) transitions of each of the 6 buffers, up to 290 MB
+  # each with the maps (743 MB after 30 block episodes): written every episode, it took 3.2 of
+  # 9 CPU s per block episode (cProfile). With the evaluations, a killed run loses at most 25 episodes.
+  every: 25
