@@ -20,7 +20,8 @@ time). A resumed run (``mtasp train --resume``) starts at the episode the traine
 
 Interns (docs/interns.md): while a live intern's lease in ``RUN_DIR/intern/`` is fresh, a
 training trial gets its optional ``cogment://client`` slot (waiting at most
-``launcher.intern_join_timeout_s`` for it to join); an offline run (``offline.goals``) plays
+``launcher.intern_join_timeout_s`` for it to join), and with ``launcher.wait_for_intern_s`` the
+first trials wait for an intern's lease; an offline run (``offline.goals``) plays
 offline trials of the recorded goals instead of teachers' trials.
 """
 
@@ -58,6 +59,7 @@ from .trials import Endpoints, trial_parameters
 log = logging.getLogger("mtasp.launcher")
 STATS_FILE = "launcher_stats.json"
 MAX_BACKOFF_S = 30.0
+LEASE_POLL_S = 0.05  # how often the launcher looks for an expected intern's lease file
 TERMINATE_TIMEOUT_S = 10.0
 T = TypeVar("T")
 
@@ -364,6 +366,7 @@ class Launcher:
             inactivity.start()
             self._reports.start()
             announcement = await follower.start(self.config.launcher.publish_timeout_s)
+            await self._wait_for_intern()
             await self._episodes(watcher, follower, announcement, bar)
         except asyncio.CancelledError:
             self.stats.interrupted = True
@@ -471,6 +474,21 @@ class Launcher:
         if self._recorded is not None:
             return recorded_goal_trials(self.config, self.run_id, episode, self._recorded)
         return training_trials(self.config, self.run_id, episode)
+
+    async def _wait_for_intern(self) -> None:
+        """Wait (``launcher.wait_for_intern_s`` at most) for a live intern's fresh lease, polling the file."""
+        wait_s = self.config.launcher.wait_for_intern_s
+        if (wait_s <= 0 or self.run_dir is None or self._recorded is not None
+                or self.config.curriculum.train_intern):  # no run folder, or no trial would carry the slot
+            return
+        deadline = time.monotonic() + wait_s
+        while not await asyncio.to_thread(intern_attached, self.run_dir, self.run_id):
+            if time.monotonic() >= deadline:
+                log.warning("no live intern attached within launcher.wait_for_intern_s (%g s): "
+                            "the run goes on without one", wait_s)
+                return
+            await asyncio.sleep(LEASE_POLL_S)
+        log.info("a live intern is attached: the trials start")
 
     async def _intern_slot(self, plan: TrialPlan) -> bool:
         """Whether ``plan`` gets the optional live-intern slot (a training trial, a fresh lease).

@@ -456,15 +456,18 @@ def _tiny_env(tmp_path: Path, run: dict) -> dict[str, str]:
 @pytest.mark.slow
 def test_compose_services_run_a_training_run_locally(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    # Long enough for the intern service (which imports torch) to attach before the run ends: since
-    # the launcher stopped importing torch, a 3-episode run could end first. A margin, not a handshake.
-    longer = {**TINY_RUN, "curriculum": {**TINY_RUN["curriculum"], "episodes": 12}}
+    # The launcher waits for the intern service's lease before its first trial (the intern imports
+    # torch and attaches after the others are up), so even a 3-episode run is seen by it.
+    longer = {**TINY_RUN, "launcher": {**TINY_RUN["launcher"], "wait_for_intern_s": START_TIMEOUT_S,
+                                       "intern_join_timeout_s": 30}}
     exits, stack = run_compose(tmp_path, _tiny_env(tmp_path, longer), profiles=("intern",))
     assert exits["trainer"] == 0, f"the trainer did not stop cleanly ({exits})\n{stack.logs(['trainer'])}"
     # The intern profile's service attached to the run, wrote its folder, and left as on a Ctrl-C
     # (its stop signal is SIGINT: status 130, or 0 when the run's end detached it first).
     assert exits.pop("intern") in (0, 130), f"the intern did not stop cleanly\n{stack.logs(['intern'])}"
-    assert sorted(p.name for p in (runs / RUN_NAME / "intern").iterdir()), stack.logs(["intern"])
+    intern = json.loads((runs / RUN_NAME / "intern" / "stats.json").read_text())
+    assert intern["trials_joined"] >= 1, (intern, stack.logs(["intern"]))
+    assert intern["first_episode"] == 0, intern  # it saw the run from its first episode
     assert all(code in (0, -signal.SIGTERM) for code in exits.values()), exits
 
     run_dir = runs / RUN_NAME  # the runs volume holds the run folder, under the run's name

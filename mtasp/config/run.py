@@ -51,12 +51,17 @@ class LauncherConfig(ConfigBase):
     intern_join_timeout_s: float = 2.0
     """While a live intern holds a lease (``mtasp intern``), training trials carry an optional
     client slot for it; a trial waits at most this long for it to join (docs/interns.md)."""
+    wait_for_intern_s: float = 0.0
+    """Before its first training trial, the launcher waits up to this long for a live intern to
+    attach (its lease), so an intern started beside the run (``docker compose --profile intern``)
+    sees every episode; if none comes, the run goes on without one. 0: start at once."""
 
     RANGES: ClassVar[dict[str, Range]] = {
         "trials_in_flight": Range(1, 1024), "trial_timeout_s": Range(0, DAY_S, low_open=True),
         "publish_timeout_s": Range(0, DAY_S, low_open=True), "max_inactivity_s": Range(1, DAY_S),
         "connect_timeout_s": Range(0, DAY_S, low_open=True), "trial_retries": Range(0, 1000),
         "retry_backoff_s": Range(0, 3600), "intern_join_timeout_s": Range(0, 3600, low_open=True),
+        "wait_for_intern_s": Range(0, DAY_S),
     }
 
 

@@ -167,6 +167,47 @@ def test_the_interns_lease_is_read_off_the_event_loop(tmp_path, monkeypatch):
     assert threading.main_thread() not in readers
 
 
+def _expecting_an_intern(tmp_path, wait_s: float) -> Launcher:
+    settings = load_run_config("fetch-reach-quick", overrides=[f"launcher.wait_for_intern_s={wait_s}"])
+    return Launcher(settings, RUN_ID, ENDPOINTS, progress=False, run_dir=tmp_path)
+
+
+def test_the_first_trials_wait_for_an_expected_intern(tmp_path, monkeypatch):
+    import threading
+
+    import mtasp.app.orchestrator.launcher as launcher_module
+    from mtasp.intern.lease import intern_attached, write_lease
+
+    looked = threading.Event()
+
+    def attached(run_dir, run_id) -> bool:
+        found = intern_attached(run_dir, run_id)
+        if not found:
+            looked.set()  # a look that found no lease of this run
+        return found
+
+    monkeypatch.setattr(launcher_module, "intern_attached", attached)
+
+    async def scenario() -> None:
+        waiting = asyncio.create_task(_expecting_an_intern(tmp_path, 60.0)._wait_for_intern())
+        await asyncio.to_thread(looked.wait, 10)
+        assert not waiting.done()  # it looked, found no lease, and waits
+        write_lease(tmp_path, "another-run")  # another run's intern is not this run's
+        looked.clear()  # the next look that sets it began after the write
+        await asyncio.to_thread(looked.wait, 10)
+        assert not waiting.done()
+        write_lease(tmp_path, RUN_ID)
+        await asyncio.wait_for(waiting, 10)
+
+    run(scenario())
+
+
+def test_an_expected_intern_that_never_comes_delays_the_run_by_the_wait_only(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, "mtasp.launcher")
+    run(asyncio.wait_for(_expecting_an_intern(tmp_path, 0.1)._wait_for_intern(), 10))
+    assert "no live intern attached within launcher.wait_for_intern_s (0.1 s)" in caplog.text
+
+
 def test_trials_that_cannot_be_terminated_are_logged_with_their_ids(caplog):
     async def main():
         game = Round(retries=0)
