@@ -176,6 +176,7 @@ def test_the_first_trials_wait_for_an_expected_intern(tmp_path, monkeypatch):
     import threading
 
     import mtasp.app.orchestrator.launcher as launcher_module
+
     from mtasp.intern.lease import intern_attached, write_lease
 
     looked = threading.Event()
