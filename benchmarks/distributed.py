@@ -36,6 +36,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from common import write_json  # noqa: E402
+
 from mtasp.config.run import load_run_config  # noqa: E402
 from mtasp.run.metrics import read_table  # noqa: E402
 
@@ -148,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.lockstep_only:
         if args.json:
             document = {"benchmark": "distributed", "lockstep": lockstep}
-            args.json.write_text(json.dumps(document, indent=2) + "\n")
+            write_json(args.json, document)
         return 0
     overrides = [f"curriculum.episodes={args.episodes}", *args.overrides]
     preset_p = load_run_config(args.preset, None, overrides).launcher.trials_in_flight
@@ -175,8 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         "lockstep": lockstep,
     }
     print(f"ratio at P={preset_p}: {result['ratio_at_preset_in_flight']:.2f} (target >= 0.5)")
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.json, result)
     return 0
 
 

@@ -15,7 +15,6 @@ Usage: ``python benchmarks/driving_env.py [--steps 1000] [--repeats 5] [--json F
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import statistics
@@ -23,6 +22,7 @@ import time
 
 import numpy as np
 import pybullet as pb
+from common import step_args, step_parser
 
 from mtasp.tasks import make_task
 from mtasp.tasks.driving.task import DrivingTask
@@ -117,14 +117,7 @@ def run(task_name: str, steps: int, repeats: int) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--tasks", nargs="+", default=["driving-block", "driving-racetrack"])
-    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
-    args = parser.parse_args()
-    if args.steps < 1 or args.repeats < 1:
-        parser.error("--steps and --repeats must be >= 1")
+    args = step_args(step_parser(__doc__.splitlines()[0], ["driving-block", "driving-racetrack"]))
     results = {name: run(name, args.steps, args.repeats) for name in args.tasks}
     for name, r in results.items():
         print(f"{name}: step with map {r['steps_per_s_analytic_map']:.0f}/s analytic vs "

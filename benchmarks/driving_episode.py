@@ -21,9 +21,10 @@ Usage: ``python benchmarks/driving_episode.py [--task driving-block] [--episodes
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
+
+from common import write_json
 
 from mtasp.config.run import load_run_config
 from mtasp.learning.learner import MTASPLearner
@@ -128,10 +129,7 @@ def main() -> None:
               f"updates {m['student_updates'] + m['teacher_updates']:4.0f}  "
               f"rollouts {m['rollouts_s']:6.2f} s  "
               f"updates {m['updates_s']:6.2f} s  8k episodes {summary['hours_per_8000_episodes']:5.1f} h")
-    if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(report, handle, indent=2)
-            handle.write("\n")
+    write_json(args.json, report)
 
 
 if __name__ == "__main__":

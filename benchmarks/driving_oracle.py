@@ -11,10 +11,10 @@ Usage: ``python benchmarks/driving_oracle.py [--goals 200] [--seed 0] [--json FI
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
+from common import write_json
 
 from mtasp.learning.policy import RandomPolicy
 from mtasp.seeding import generator
@@ -59,10 +59,7 @@ def main() -> None:
         for driver, row in rows.items():
             cells = "  ".join(f"{h}:{v:.2f}" for h, v in row["success_at"].items())
             print(f"{name:18s} {driver:6s} {cells}")
-    if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(report, handle, indent=2)
-            handle.write("\n")
+    write_json(args.json, report)
 
 
 if __name__ == "__main__":

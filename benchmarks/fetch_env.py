@@ -14,13 +14,12 @@ Usage: ``python benchmarks/fetch_env.py [--steps 1000] [--repeats 5] [--json FIL
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import time
 from collections.abc import Callable
 
 import numpy as np
+from common import step_args, step_parser, write_json
 
 from mtasp.tasks import make_task
 from mtasp.tasks.robotics import GymRoboticsTask
@@ -60,22 +59,12 @@ def run(task_name: str, steps: int, repeats: int) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=1000)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--tasks", nargs="+", default=["fetch-reach", "fetch-push"])
-    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
-    args = parser.parse_args()
-    if args.steps < 1 or args.repeats < 1:
-        parser.error("--steps and --repeats must be >= 1")
+    args = step_args(step_parser(__doc__.splitlines()[0], ["fetch-reach", "fetch-push"]))
     results = {name: run(name, args.steps, args.repeats) for name in args.tasks}
     for name, r in results.items():
         print(f"{name}: {r['library_us_per_step']:.0f} us per library step, {r['ours_us_per_step']:.0f} us "
               f"per lean step -> {r['speedup']:.2f}x")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
-            f.write("\n")
+    write_json(args.json, results)
 
 
 if __name__ == "__main__":

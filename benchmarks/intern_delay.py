@@ -30,6 +30,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from common import write_json  # noqa: E402
+
 from mtasp.intern.lease import intern_attached, write_lease  # noqa: E402
 
 POLL_S = 0.05
@@ -120,8 +122,7 @@ def main(argv: list[str] | None = None) -> int:
           f"intern attached {ratios['attached']:.2f}x")
     report = {"preset": args.preset, "episodes": args.episodes, "overrides": args.overrides,
               "machine": platform.platform(), "results": results, "ratio_to_no_slot": ratios}
-    if args.json:
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    write_json(args.json, report)
     return 0
 
 

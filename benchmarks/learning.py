@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -29,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common import write_json
 
 from mtasp.config.run import load_run_config
 
@@ -159,7 +160,7 @@ def main() -> int:
     if args.json:
         payload = {"budget_student_steps": args.student_steps, "seeds": seeds, "overrides": args.set,
                    "summary": summary, "anchors": ANCHORS}
-        Path(args.json).write_text(json.dumps(payload, indent=2) + "\n")
+        write_json(args.json, payload)
     return 0
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import logging
 import os
 import re
@@ -37,6 +36,7 @@ import cogment
 import cogment.api.model_registry_pb2 as registry_api
 import cogment.api.model_registry_pb2_grpc as registry_grpc
 import grpc
+from common import write_json
 
 from mtasp.spec.generated import cog_settings
 
@@ -162,8 +162,7 @@ def main(argv: list[str] | None = None) -> int:
             process.terminate()
             process.wait(timeout=30)
     print_table(results)
-    if args.json:
-        args.json.write_text(json.dumps({"benchmark": "model_registry", "results": results}, indent=2) + "\n")
+    write_json(args.json, {"benchmark": "model_registry", "results": results})
     return 0
 
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import sys
 import time
@@ -41,6 +40,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common import write_json
 
 from mtasp.config import MTASPConfig, load_config
 from mtasp.learning.learner import MTASPLearner
@@ -275,7 +276,7 @@ def main() -> int:
         meta = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__,
                 "stable_baselines3": stable_baselines3.__version__, "threads": 1}
         document = {"meta": meta, "updates": updates, "loops": loops}
-        Path(args.json).write_text(json.dumps(document, indent=2) + "\n")
+        write_json(args.json, document)
     return 0
 
 

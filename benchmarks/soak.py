@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import logging
 import sys
 import tempfile
@@ -32,6 +31,7 @@ sys.path.insert(0, str(REPO))
 
 import cogment  # noqa: E402
 import psutil  # noqa: E402
+from common import write_json  # noqa: E402
 
 from benchmarks.trial_loop import _params  # noqa: E402
 from mtasp.spec import cog_settings  # noqa: E402
@@ -165,8 +165,7 @@ def main() -> int:
           f"{cycles['wrong_retrievals']} wrong, {cycles['cycles_per_s']} cycles/s; registry RSS "
           f"{' '.join(str(s['rss_mb']) for s in cycles['rss'])} MB, growth {cycles['rss_growth_mb']} MB; "
           f"services alive: {alive}")
-    if args.json:
-        args.json.write_text(json.dumps(figures, indent=2) + "\n")
+    write_json(args.json, figures)
     whole = trials["ended_exactly_once"] == args.trials and not cycles["wrong_retrievals"]
     ok = whole and all(alive.values())
     return 0 if ok else 1

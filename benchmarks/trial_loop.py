@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import sys
 import tempfile
 import time
@@ -27,6 +26,7 @@ import cogment  # noqa: E402
 import grpc  # noqa: E402
 import psutil  # noqa: E402
 from cogment.api import agent_pb2_grpc, common_pb2  # noqa: E402
+from common import write_json  # noqa: E402
 
 from mtasp.spec import cog_settings, pb  # noqa: E402
 from tests.helpers.services import ServiceProcess, free_port, port_open, python_script  # noqa: E402
@@ -201,8 +201,7 @@ def main() -> int:
         f"{figures[f'cpu_ms_per_tick_{name}_concurrent']:.2f}"
         for name in ("orchestrator", "env_and_actor_app"))
         + f"; {figures['cpu_count']} CPUs, load average {figures['load_average_1min']:.1f}")
-    if args.json:
-        args.json.write_text(json.dumps(figures, indent=2) + "\n")
+    write_json(args.json, figures)
     return 0
 
 

@@ -23,7 +23,6 @@ alternating short windows, so load from other processes falls on both alike. Tar
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -33,6 +32,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from common import write_json
 
 from mtasp.config import MTASPConfig, load_config
 from mtasp.learning.learner import MTASPLearner
@@ -175,7 +176,7 @@ def main() -> int:
         meta = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__,
                 "seconds_per_case": args.seconds}
         document = {"meta": meta, "results": results, "stacked": stacked}
-        Path(args.json).write_text(json.dumps(document, indent=2) + "\n")
+        write_json(args.json, document)
     return 0
 
 

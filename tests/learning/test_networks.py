@@ -108,22 +108,28 @@ def test_policy_bytes_round_trip_with_version() -> None:
         Policy(task.spec, "teacher", SMALL).load_bytes(data)
 
 
-def test_actor_and_learner_see_the_same_map_input() -> None:
-    """Policy.act's input for an observation == the learner's input for the stored transition,
-    through the pooled-map cache and without it."""
+def _student_after_one_rollout(task: ToyTask):
+    """A learner's student after observing one rollout of ``task`` (maps pooled 4x4), and the rollout."""
     from mtasp.config import MTASPConfig, load_config
     from mtasp.learning.learner import MTASPLearner
     from mtasp.learning.loop import collect_rollout
-    from mtasp.learning.policy import observation_inputs
 
-    task = ToyTask(with_map=True)
     config = load_config(MTASPConfig, None, ["task=toy-map", "network.map_pool=4", "buffer.hindsight=none"])
     learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
     policies = {name: Policy(task.spec, a.role, config.network) for name, a in learner.agents.items()}
     rollout = collect_rollout(task, policies["teacher/0"], policies["student"], config.curriculum, seed=1,
                               rng=np.random.default_rng(0), explore_sigma=0.5)
     learner.observe(rollout)
-    student = learner.agents["student"]
+    return learner.agents["student"], rollout
+
+
+def test_actor_and_learner_see_the_same_map_input() -> None:
+    """Policy.act's input for an observation == the learner's input for the stored transition,
+    through the pooled-map cache and without it."""
+    from mtasp.learning.policy import observation_inputs
+
+    task = ToyTask(with_map=True)
+    student, rollout = _student_after_one_rollout(task)
     stored = student.buffer.contents()
     cached, = student.map_inputs(stored, ("map",), stored["goal"])
     uncached, = student.map_inputs({"map": stored["map"]}, ("map",), stored["goal"])
@@ -137,19 +143,9 @@ def test_actor_and_learner_see_the_same_map_input() -> None:
 def test_a_minibatch_reads_both_maps_from_the_pooled_cache(monkeypatch: pytest.MonkeyPatch) -> None:
     """With the cache stored, neither the map nor the next map is pooled again at update time
     (the next map's cache was once looked up under another name and pooled every minibatch)."""
-    from mtasp.config import MTASPConfig, load_config
     from mtasp.learning import agents
-    from mtasp.learning.learner import MTASPLearner
-    from mtasp.learning.loop import collect_rollout
 
-    task = ToyTask(with_map=True)
-    config = load_config(MTASPConfig, None, ["task=toy-map", "network.map_pool=4", "buffer.hindsight=none"])
-    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
-    policies = {name: Policy(task.spec, a.role, config.network) for name, a in learner.agents.items()}
-    rollout = collect_rollout(task, policies["teacher/0"], policies["student"], config.curriculum, seed=1,
-                              rng=np.random.default_rng(0), explore_sigma=0.5)
-    learner.observe(rollout)
-    student = learner.agents["student"]
+    student, _ = _student_after_one_rollout(ToyTask(with_map=True))
     stored = student.buffer.contents()
     expected = student.to_batch({k: v for k, v in stored.items() if "pooled" not in k})
 
