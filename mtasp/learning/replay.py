@@ -70,6 +70,11 @@ class ReplayBuffer:
         return self._size
 
     @property
+    def position(self) -> int:
+        """The slot the next transition goes to."""
+        return self._next
+
+    @property
     def fields(self) -> tuple[str, ...]:
         return tuple(self._data)
 
@@ -109,26 +114,31 @@ class ReplayBuffer:
         """The generator :meth:`sample` draws from (its ``bit_generator.state`` is what to save)."""
         return self._rng
 
-    def state(self, last: int) -> tuple[Transitions, int]:
-        """The newest ``last`` transitions, with the write position that goes with them.
+    def between(self, start: int, end: int) -> Transitions:
+        """The transitions added ``start``-th to ``end``-th (``[start, end)`` of :attr:`added`), oldest first.
 
-        A buffer holding at most ``last`` transitions gives its filled slots as laid out in
-        the ring (oldest first only until the ring has wrapped) and its own write position,
-        so that :meth:`restore` rebuilds it exactly and sampling draws the same transitions.
-        A fuller one gives its newest ``last``, oldest first, and position ``last``.
-        The first kind are views of the buffer's storage (no copy of a large buffer): use them
-        before the next :meth:`add`.
+        Only stored transitions can be asked for: ``added - len(self) <= start <= end <= added``.
         """
-        if last < 0:
-            raise ValueError(f"last must be >= 0, got {last}")
-        if self._size <= last:
-            return {name: values[:self._size] for name, values in self._data.items()}, self._next
-        order = (self._next - last + np.arange(last)) % self.capacity
-        return {name: values[order] for name, values in self._data.items()}, last
+        if not self.added - self._size <= start <= end <= self.added:
+            raise ValueError(f"transitions [{start}, {end}) are not all stored: the buffer holds "
+                             f"[{self.added - self._size}, {self.added})")
+        slots = self.slots(start, end)
+        return {name: values[slots] for name, values in self._data.items()}
+
+    def slots(self, start: int, end: int) -> np.ndarray:
+        """The ring slots of the transitions added ``start``-th to ``end``-th (the newest: just before
+        :attr:`position`)."""
+        return (self._next - self.added + np.arange(start, end)) % self.capacity
 
     def restore(self, arrays: Mapping[str, np.ndarray], position: int, added: int,
                 capacity: int | None = None) -> None:
-        """Refill the buffer from :meth:`state`'s ``arrays`` and ``position``; ``added`` is the new count.
+        """Refill slots ``0..len(arrays)-1`` with ``arrays``; the next write goes to ``position``.
+
+        ``added`` is the new count of transitions ever added.
+
+        The filled slots of a buffer are always its first ``len(self)``, so the arrays of
+        :meth:`between` put back in :meth:`slots` order rebuild a buffer exactly: the same
+        slots, and so the same samples for the same generator state.
 
         ``capacity``, when given, is that of the buffer the state came from: it must equal
         this one's, as must the fields. A :class:`ValueError` says what does not fit; the

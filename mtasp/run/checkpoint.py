@@ -6,8 +6,9 @@
 ``weights/AGENT.safetensors``  every agent's online and target networks (``MTASPLearner.save``)
 ``config.yaml``, ``learner.json``  the algorithm config; versions and counters
 ``optimizers/AGENT.safetensors``  the Adam moments of both optimisers of each agent
-``replay/BUFFER.safetensors``  the newest ``checkpoint.buffer_tail`` transitions of each
-                               replay buffer (each agent's and the demonstrations)
+``replay/BUFFER/S-E.safetensors``  the newest ``checkpoint.buffer_tail`` transitions of each
+                               replay buffer (each agent's and the demonstrations), in segments:
+                               the buffer's ``S``-th to ``E``-th added transitions
 ``rng.safetensors``            torch's global generator and each agent's TD3 generator
 ``state.json``                 the episode counter ``E``; numpy generator states; optimiser
                                hyper-parameters; the trainer's stats; how much of the goal
@@ -22,16 +23,23 @@ then swapped in by :func:`mtasp.atomic.replace_directory`; the previous checkpoi
 kept until the new one is complete. :func:`verify_checkpoint` checks the manifest and
 every checksum before anything is loaded, and names the damaged file.
 
-Replay: a buffer holding at most ``buffer_tail`` transitions is saved with its ring layout
-(slots, write position), so a resumed run samples exactly what the uninterrupted run
-would have; a fuller one keeps its newest ``buffer_tail`` transitions, oldest first (the
-resumed run is then a close relative, not a bit-for-bit copy).
+Replay: a buffer holding at most ``buffer_tail`` transitions is saved whole with its write
+position, so a resumed run samples exactly what the uninterrupted run would have; a fuller
+one keeps its newest ``buffer_tail`` transitions (the resumed run is then a close relative,
+not a bit-for-bit copy). A buffer is saved in segments of ``SEGMENT`` transitions aligned on
+its add count: a full segment never changes, so the next checkpoint hard-links it from the
+previous one (copies it where links are not supported) and writes only the unfilled last
+segment and what was added since. A checkpoint of a driving run so costs what an episode
+added, not the whole tail (up to 1.8 GB with the maps).
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
+import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -40,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file as load_arrays
-from safetensors.numpy import save_file as save_arrays
+from safetensors.numpy import save as save_array_bytes
 
 from mtasp.atomic import atomic_write, recover_directory, replace_directory, staging_dir
 from mtasp.errors import UserError
@@ -51,7 +59,10 @@ if TYPE_CHECKING:  # torch is imported where tensors are saved or loaded: the la
     from mtasp.learning.learner import MTASPLearner
     from mtasp.learning.replay import ReplayBuffer
 
-FORMAT = 1
+FORMAT = 2  # 2: replay in segments
+READABLE_FORMATS = (1, 2)  # 1: one replay file per buffer (checkpoints written before December 2026)
+SEGMENT = 1024
+"""Transitions per replay segment (segments are aligned on multiples of it)."""
 DIR_NAME = "checkpoint"
 MANIFEST = "manifest.json"
 STATE = "state.json"
@@ -86,6 +97,7 @@ class SaveReport:
     bytes: int
     seconds: float
     exact_replay: bool
+    written_bytes: int = 0     # what this save wrote (the rest: replay segments linked from the previous one)
 
 
 def checkpoint_dir(run_dir: Path) -> Path:
@@ -121,21 +133,28 @@ def save_checkpoint(run_dir: Path, learner: MTASPLearner, state: TrainerState,
         agents[name] = {"updates": td3.updates, "actor_updates": td3.actor_updates, "optimizers": groups,
                         "rng": agent.buffer.rng.bit_generator.state}
     save_tensors(generators, str(staging / "rng.safetensors"))
-    buffers = _buffers(learner)
-    replay = {name: _save_replay(buffer, staging / "replay" / f"{_file_name(name)}.safetensors", buffer_tail)
-              for name, buffer in buffers.items()}
+    previous = _previous_segments(final)
+    replay: dict[str, Any] = {}
+    segments: dict[str, dict[str, Any]] = {}  # replay file -> digest, known without reading it back
+    linked = 0
+    for name, buffer in _buffers(learner).items():
+        meta, digests, linked_bytes = _save_replay(buffer, _file_name(name), staging, final,
+                                                   previous.get(name, {}), buffer_tail)
+        replay[name], linked = meta, linked + linked_bytes
+        segments.update(digests)
     document = {"format": FORMAT, "task": learner.spec.name, "trainer": asdict(state), "agents": agents,
                 "learner_rng": learner.rng.bit_generator.state,
                 "demonstrations_rng": learner.demos.rng.bit_generator.state, "replay": replay}
     (staging / STATE).write_text(json.dumps(document, indent=1) + "\n")
-    files = {str(path.relative_to(staging)): _digest(path) for path in sorted(staging.rglob("*"))
-             if path.is_file()}
+    files = {relative: segments.get(relative) or _digest(staging / relative)
+             for relative in sorted(str(path.relative_to(staging)) for path in staging.rglob("*")
+                                    if path.is_file())}
     manifest = {"format": FORMAT, "task": learner.spec.name, "episode": state.episode, "files": files}
     atomic_write(staging / MANIFEST, (json.dumps(manifest, indent=1) + "\n").encode())
     replace_directory(staging, final)
     size = sum(entry["bytes"] for entry in files.values())
     return SaveReport(final, size, time.perf_counter() - started,
-                      all(entry["exact"] for entry in replay.values()))
+                      all(entry["exact"] for entry in replay.values()), written_bytes=size - linked)
 
 
 def _digest(path: Path) -> dict[str, Any]:
@@ -175,13 +194,65 @@ def _load_optimizers(optimizers: dict[str, torch.optim.Optimizer], tensors: dict
         optimizer.load_state_dict({"state": state, "param_groups": rest[name]["param_groups"]})
 
 
-def _save_replay(buffer: ReplayBuffer, path: Path, limit: int) -> dict[str, Any]:
-    """Save ``buffer`` (its ring layout when it fits in ``limit``, else its newest ``limit``)."""
-    exact = len(buffer) <= limit
-    arrays, position = buffer.state(limit)
-    save_arrays({name: np.ascontiguousarray(values) for name, values in arrays.items()}, str(path))
-    return {"file": f"replay/{path.name}", "exact": exact, "size": len(next(iter(arrays.values()))),
-            "next": int(position), "added": int(buffer.added), "capacity": buffer.capacity}
+def _save_replay(buffer: ReplayBuffer, name: str, staging: Path, final: Path, previous: dict[str, Any],
+                 limit: int) -> tuple[dict[str, Any], dict[str, dict[str, Any]], int]:
+    """Save the newest ``limit`` transitions of ``buffer`` as segments under ``staging/replay/NAME/``.
+
+    Full segments of the previous checkpoint (``previous``: file -> its manifest entry and range)
+    are linked, the others written. Returns the buffer's entry of ``state.json``, the digests of
+    its files, and the bytes linked rather than written.
+    """
+    kept = min(len(buffer), limit)
+    first = buffer.added - kept
+    folder = staging / "replay" / name
+    folder.mkdir(parents=True)
+    files: list[str] = []
+    digests: dict[str, dict[str, Any]] = {}
+    linked = 0
+    for start, end in _segment_ranges(first, buffer.added):
+        relative = f"replay/{name}/{start:012d}-{end:012d}.safetensors"
+        reusable = previous.get(relative) if end % SEGMENT == 0 else None  # a full segment never changes
+        if reusable is not None and _link_or_copy(final / relative, staging / relative):
+            digests[relative], linked = reusable, linked + reusable["bytes"]
+        else:
+            arrays = buffer.between(start, end)
+            data = save_array_bytes({key: np.ascontiguousarray(values) for key, values in arrays.items()})
+            (staging / relative).write_bytes(data)
+            digests[relative] = {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
+        files.append(relative)
+    meta = {"segments": files, "first": first, "exact": len(buffer) <= limit, "size": kept,
+            "next": buffer.position, "added": int(buffer.added), "capacity": buffer.capacity}
+    return meta, digests, linked
+
+
+def _segment_ranges(first: int, end: int) -> list[tuple[int, int]]:
+    """``[first, end)`` cut at the multiples of ``SEGMENT``."""
+    bounds = [first, *range((first // SEGMENT + 1) * SEGMENT, end, SEGMENT), end]
+    return [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
+
+
+def _link_or_copy(source: Path, target: Path) -> bool:
+    """Hard-link ``source`` as ``target`` (a copy where the file system has no links); False if it is gone."""
+    try:
+        os.link(source, target)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        shutil.copyfile(source, target)
+    return True
+
+
+def _previous_segments(final: Path) -> dict[str, dict[str, Any]]:
+    """Each buffer's replay files in checkpoint ``final`` (file -> manifest entry); empty if unreadable."""
+    try:
+        manifest = json.loads((final / MANIFEST).read_text())
+        document = json.loads((final / STATE).read_text())
+        if manifest.get("format") != FORMAT:
+            return {}
+        return {name: {file: manifest["files"][file] for file in meta["segments"]}
+                for name, meta in document["replay"].items()}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
 
 
 def _buffers(learner: MTASPLearner) -> dict[str, ReplayBuffer]:
@@ -189,12 +260,36 @@ def _buffers(learner: MTASPLearner) -> dict[str, ReplayBuffer]:
     return {**{name: agent.buffer for name, agent in learner.agents.items()}, DEMONSTRATIONS: learner.demos}
 
 
-def _load_replay(buffer: ReplayBuffer, arrays: dict[str, np.ndarray], meta: dict[str, Any],
-                 origin: Path) -> None:
+def _load_replay(buffer: ReplayBuffer, final: Path, meta: dict[str, Any]) -> None:
+    """Refill ``buffer`` from its segments: as it was when it fit ``buffer_tail``, else its newest ones."""
+    if "file" in meta:  # format 1: the buffer in one file, as state() laid it out
+        _restore(buffer, final, load_arrays(str(final / meta["file"])), int(meta["next"]), meta)
+        return
+    parts = [load_arrays(str(final / file)) for file in meta["segments"]]
     try:
-        buffer.restore(arrays, int(meta["next"]), int(meta["added"]), capacity=meta["capacity"])
+        arrays = ({key: np.concatenate([part[key] for part in parts]) for key in parts[0]} if parts
+                  else buffer.between(buffer.added, buffer.added))  # no transitions: every field, empty
+        size, added = int(meta["size"]), int(meta["added"])
+        arrays = {key: values[len(values) - size:] for key, values in arrays.items()}
+        if not meta["exact"]:
+            _restore(buffer, final, arrays, size, meta)
+            return
+        # The saved buffer's own layout: transition t sat in slot (next - added + t) mod capacity.
+        slots = (int(meta["next"]) - added + np.arange(added - size, added)) % int(meta["capacity"])
+        ring = {key: np.empty_like(values) for key, values in arrays.items()}
+        for key, values in arrays.items():
+            ring[key][slots] = values
+    except (ValueError, KeyError, IndexError) as error:
+        raise CheckpointError(f"{final / 'replay'}: {error}") from None
+    _restore(buffer, final, ring, int(meta["next"]), meta)
+
+
+def _restore(buffer: ReplayBuffer, final: Path, arrays: dict[str, np.ndarray], position: int,
+             meta: dict[str, Any]) -> None:
+    try:
+        buffer.restore(arrays, position, int(meta["added"]), capacity=meta["capacity"])
     except ValueError as error:
-        raise CheckpointError(f"{origin}: {error}") from None
+        raise CheckpointError(f"{final / 'replay'}: {error}") from None
 
 
 # ---------------------------------------------------------------------- verify and load
@@ -220,8 +315,9 @@ def verify_checkpoint(run_dir: Path) -> dict[str, Any] | None:
         episode = int(manifest["episode"])
     except (ValueError, KeyError, TypeError) as error:
         raise CheckpointError(f"{path} is damaged or truncated ({error}); nothing was changed") from None
-    if manifest.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: checkpoint format {manifest.get('format')!r}, expected {FORMAT}")
+    if manifest.get("format") not in READABLE_FORMATS:
+        raise CheckpointError(f"{path}: checkpoint format {manifest.get('format')!r}, expected one of "
+                              f"{READABLE_FORMATS}")
     for name, expected in files.items():
         file = final / name
         if not file.is_file():
@@ -269,9 +365,6 @@ def load_checkpoint(run_dir: Path, learner: MTASPLearner) -> TrainerState | None
         agent.buffer.rng.bit_generator.state = saved["rng"]
     learner.rng.bit_generator.state = document["learner_rng"]
     learner.demos.rng.bit_generator.state = document["demonstrations_rng"]
-    buffers = _buffers(learner)
-    for name, buffer in buffers.items():
-        meta = document["replay"][name]
-        path = final / meta["file"]
-        _load_replay(buffer, load_arrays(str(path)), meta, path)
+    for name, buffer in _buffers(learner).items():
+        _load_replay(buffer, final, document["replay"][name])
     return TrainerState(**document["trainer"])

@@ -89,7 +89,7 @@ def test_buffer_rejects_missing_fields_and_empty_sampling() -> None:
         buffer.add(data)
 
 
-def test_state_and_restore_round_trip_before_and_after_a_capacity_wrap() -> None:
+def test_between_and_restore_rebuild_a_buffer_before_and_after_a_capacity_wrap() -> None:
     fields = transition_fields(toy_spec(), with_goal=True)
 
     def fresh(seed: int = 5) -> ReplayBuffer:
@@ -97,16 +97,21 @@ def test_state_and_restore_round_trip_before_and_after_a_capacity_wrap() -> None
 
     buffer = fresh()
     buffer.add(_transitions(0, 3))
-    arrays, position = buffer.state(10)  # fits: the ring layout itself
-    assert arrays["reward"].tolist() == [0, 1, 2]
-    assert position == 3
+    assert buffer.between(0, 3)["reward"].tolist() == [0, 1, 2]
+    assert buffer.position == 3
     buffer.add(_transitions(3, 4))  # wraps: slots hold 5 6 2 3 4, the next write goes to slot 2
-    arrays, position = buffer.state(5)
-    assert arrays["reward"].tolist() == [5, 6, 2, 3, 4]
-    assert position == 2
+    assert buffer.between(2, 7)["reward"].tolist() == [2, 3, 4, 5, 6]  # oldest first
+    assert buffer.slots(2, 7).tolist() == [2, 3, 4, 0, 1]
+    assert buffer.position == 2
+    with pytest.raises(ValueError, match=r"\[1, 7\) are not all stored: the buffer holds \[2, 7\)"):
+        buffer.between(1, 7)
+    arrays = buffer.between(2, 7)
+    ring = {key: np.empty_like(values) for key, values in arrays.items()}
+    for key, values in arrays.items():
+        ring[key][buffer.slots(2, 7)] = values
     copy = fresh(seed=99)
     copy.rng.bit_generator.state = buffer.rng.bit_generator.state
-    copy.restore(arrays, position, buffer.added, capacity=buffer.capacity)
+    copy.restore(ring, buffer.position, buffer.added, capacity=buffer.capacity)
     assert len(copy) == 5
     assert copy.added == 7
     np.testing.assert_array_equal(copy.contents()["reward"], buffer.contents()["reward"])
@@ -115,25 +120,20 @@ def test_state_and_restore_round_trip_before_and_after_a_capacity_wrap() -> None
     copy.add(_transitions(7, 1))  # overwrites the same (oldest) slot
     assert copy.contents()["reward"].tolist() == buffer.contents()["reward"].tolist() == [3, 4, 5, 6, 7]
 
-    arrays, position = buffer.state(2)  # bounded: the newest two, oldest first
-    assert arrays["reward"].tolist() == [6, 7]
-    assert position == 2
-    small = fresh()
-    small.restore(arrays, position, buffer.added)
+    small = fresh()  # the newest two only, oldest first
+    small.restore(buffer.between(6, 8), 2, buffer.added)
     assert small.contents()["reward"].tolist() == [6, 7]
     assert small.added == 8
     small.add(_transitions(8, 1))
     assert small.contents()["reward"].tolist() == [6, 7, 8]
-    arrays, position = buffer.state(0)
-    assert len(arrays["reward"]) == 0
-    assert position == 0
+    assert small.between(7, 9)["reward"].tolist() == [7, 8]
 
 
 def test_restore_rejects_other_fields_or_capacity() -> None:
     fields = transition_fields(toy_spec(), with_goal=True)
     buffer = ReplayBuffer(fields, capacity=5, rng=np.random.default_rng(0))
     buffer.add(_transitions(0, 3))
-    arrays, position = buffer.state(5)
+    arrays, position = buffer.between(0, 3), buffer.position
     with pytest.raises(ValueError, match="capacity 6"):
         ReplayBuffer(fields, 5, np.random.default_rng(0)).restore(arrays, position, 3, capacity=6)
     target = ReplayBuffer(fields, 5, np.random.default_rng(0))

@@ -34,19 +34,20 @@ def _filled_learner(config, seed: int = 0) -> MTASPLearner:
     """A learner whose buffers hold random transitions, after two rounds of updates."""
     spec = task_spec(config.task)
     learner = MTASPLearner(spec, config.algorithm())
-    rng = np.random.default_rng(seed)
-    buffers = [agent.buffer for agent in learner.agents.values()] + [learner.demos]
-    for buffer in buffers:
-        count = 40
+    _add_random_transitions(learner, 40, np.random.default_rng(seed))
+    learner.update()
+    learner.update()
+    return learner
+
+
+def _add_random_transitions(learner: MTASPLearner, count: int, rng: np.random.Generator) -> None:
+    for buffer in [agent.buffer for agent in learner.agents.values()] + [learner.demos]:
         batch = {}
         for name in buffer.fields:
             shape, dtype = buffer._data[name].shape[1:], buffer._data[name].dtype
             batch[name] = (rng.random((count, *shape)) < 0.5 if dtype == np.bool_
                            else rng.standard_normal((count, *shape)).astype(dtype))
         buffer.add(batch)
-    learner.update()
-    learner.update()
-    return learner
 
 
 def test_a_checkpoint_restores_weights_optimisers_replay_and_rngs_exactly(tmp_path: Path):
@@ -65,7 +66,8 @@ def test_a_checkpoint_restores_weights_optimisers_replay_and_rngs_exactly(tmp_pa
         assert same_safetensors(restored.policy_bytes(agent), original.policy_bytes(agent))
     manifest = json.loads((tmp_path / "checkpoint" / "manifest.json").read_text())
     assert {"rng.safetensors", "state.json", "optimizers/student.safetensors",
-            "replay/demonstrations.safetensors", "weights/teacher-1.safetensors"} <= set(manifest["files"])
+            "replay/demonstrations/000000000000-000000000040.safetensors",
+            "weights/teacher-1.safetensors"} <= set(manifest["files"])
 
 
 def test_a_bounded_replay_checkpoint_keeps_the_newest_transitions(tmp_path: Path):
@@ -96,7 +98,54 @@ def test_a_new_checkpoint_replaces_the_previous_one_whole(tmp_path: Path):
     assert load_checkpoint(tmp_path, restored).episode == 2
 
 
+def test_a_checkpoint_writes_what_was_added_since_the_last_and_links_the_rest(tmp_path: Path, monkeypatch):
+    from mtasp.run import checkpoint
+
+    monkeypatch.setattr(checkpoint, "SEGMENT", 16)
+    config = _config(["buffer.capacity=50", "buffer.demo_capacity=50"])
+    original = _filled_learner(config)  # 40 transitions in each buffer: segments 0-16, 16-32, 32-40
+    first = save_checkpoint(tmp_path, original, TrainerState(episode=1), buffer_tail=1000)
+    assert first.written_bytes == first.bytes
+    student = tmp_path / "checkpoint" / "replay" / "student"
+    full = (student / "000000000016-000000000032.safetensors").stat()
+    _add_random_transitions(original, 25, np.random.default_rng(1))  # 65 added: the rings of 50 wrapped
+    second = save_checkpoint(tmp_path, original, TrainerState(episode=2), buffer_tail=1000)
+    assert [p.stem for p in sorted(student.iterdir())] == [
+        "000000000015-000000000016", "000000000016-000000000032", "000000000032-000000000048",
+        "000000000048-000000000064", "000000000064-000000000065"]
+    assert (student / "000000000016-000000000032.safetensors").stat().st_ino == full.st_ino  # linked
+    assert 0 < second.written_bytes < second.bytes
+    assert second.exact_replay
+    restored = MTASPLearner(task_spec(config.task), config.algorithm())
+    load_checkpoint(tmp_path, restored)
+    for name, agent in original.agents.items():
+        assert restored.agents[name].buffer.position == agent.buffer.position == 15
+        np.testing.assert_array_equal(restored.agents[name].buffer.contents()["reward"],
+                                      agent.buffer.contents()["reward"])
+    assert restored.update() == original.update()  # the wrapped rings sample the same transitions
+
+
+def test_a_checkpoint_written_before_replay_segments_still_resumes_exactly(tmp_path: Path):
+    """``data/checkpoint-format1``: this test's learner, saved by the code of before (one replay file
+    per buffer, format 1). It loads into the same buffers, and the next update is the same."""
+    import shutil
+
+    config = _config(["network.hidden_sizes=[8,8]"])
+    shutil.copytree(Path(__file__).parent / "data" / "checkpoint-format1", tmp_path / "checkpoint")
+    restored = MTASPLearner(task_spec(config.task), config.algorithm())
+    assert load_checkpoint(tmp_path, restored) == TrainerState(episode=2, wall_s=1.5)
+    original = _filled_learner(config)
+    for name, agent in original.agents.items():
+        np.testing.assert_array_equal(restored.agents[name].buffer.contents()["vector"],
+                                      agent.buffer.contents()["vector"])
+    assert restored.update() == original.update()
+    save_checkpoint(tmp_path, restored, TrainerState(episode=3), buffer_tail=1000)  # now in segments
+    assert (tmp_path / "checkpoint" / STUDENT_SEGMENT).is_file()
+
+
 # ---------------------------------------------------------------------- bad input, by mtasp train --resume
+
+STUDENT_SEGMENT = "replay/student/000000000000-000000000040.safetensors"
 
 
 @pytest.fixture
@@ -128,7 +177,7 @@ def _goal_line(task: str, episode: int) -> str:
 @pytest.mark.parametrize(("damage", "named"), [
     ("flip a byte of a weights file", "checkpoint/weights/student.safetensors"),
     ("truncate the manifest", "checkpoint/manifest.json"),
-    ("truncate a replay file", "checkpoint/replay/student.safetensors"),
+    ("truncate a replay file", f"checkpoint/{STUDENT_SEGMENT}"),
     ("goals of another task", "goals.jsonl:1"),
 ])
 def test_a_damaged_checkpoint_or_a_foreign_goal_dataset_is_named_and_nothing_changes(killed_run: Path, damage,
@@ -143,7 +192,7 @@ def test_a_damaged_checkpoint_or_a_foreign_goal_dataset_is_named_and_nothing_cha
         path = checkpoint / "manifest.json"
         path.write_bytes(path.read_bytes()[:40])
     elif damage == "truncate a replay file":
-        path = checkpoint / "replay" / "student.safetensors"
+        path = checkpoint / STUDENT_SEGMENT
         path.write_bytes(path.read_bytes()[:100])
     else:
         foreign = _goal_line("driving-block", 0) + _goal_line("driving-block", 1)

@@ -26,6 +26,7 @@ launcher:
   trials_in_flight: 8
 checkpoint:
   # A checkpoint keeps up to buffer_tail (100k) transitions of each of the 6 buffers, up to 290 MB
-  # each with the maps (743 MB after 30 block episodes): written every episode, it took 3.2 of
-  # 9 CPU s per block episode (cProfile). With the evaluations, a killed run loses at most 25 episodes.
+  # each with the maps. Rewritten whole at every episode it took 3.2 of 9 CPU s per block episode;
+  # in segments, a save writes what was added since (109 MB, 0.6 s against 1.8 GB, 45 s:
+  # benchmarks/checkpoint.py). Every 25 episodes, with the evaluations, keeps even that negligible.
   every: 25
