@@ -37,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             help="run only this config (repeatable)")
     run_parser.add_argument("--dry-run", action="store_true", help="print each cell's state and command "
                             "(writes the cells' config files, runs nothing)")
+    run_parser.add_argument("--start-for", type=float, metavar="HOURS",
+                            help="start cells for this long only, then let the running ones finish and "
+                            "stop: a sitting that ends between cells (a resumed driving cell is not bit "
+                            "for bit the uninterrupted one once its buffers outgrow checkpoint.buffer_tail)")
     run_parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     report_parser = sub.add_parser("report", help=SUBCOMMANDS["report"], description=SUBCOMMANDS["report"])
     report_parser.add_argument("results", type=Path,
@@ -98,7 +102,10 @@ def run_spec(args: argparse.Namespace) -> int:
         for cell in grid.cells():
             print(f"{cell.key:28s} {_dry_run_line(grid, cell)}")
         return 0
-    code = run_grid(grid, args.jobs, progress=not args.no_progress)
+    if args.start_for is not None and args.start_for < 0:
+        raise UserError(f"--start-for must be >= 0 hours, got {args.start_for}")
+    start_for_s = None if args.start_for is None else args.start_for * 3600
+    code = run_grid(grid, args.jobs, progress=not args.no_progress, start_for_s=start_for_s)
     print(f"mtasp experiment: results in {grid.results}/; tables and plots: mtasp experiment report "
           f"{grid.results}", file=sys.stderr)
     return code

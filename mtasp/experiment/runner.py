@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from tqdm import tqdm
 
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+CELLS_LEFT = 3  # run_grid's status when --start-for stopped it with cells left
 PROGRESS_S = 1.0  # how often the progress bar shows the running cells' episodes
 
 
@@ -129,9 +130,15 @@ def check_configs(grid: Grid) -> None:
                                 f"edited?); move {folder} away to run the cell again with the new config")
 
 
-def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
-    """Run every unfinished cell, ``jobs`` at a time; 0 if all finished, 1 if some failed."""
+def run_grid(grid: Grid, jobs: int, progress: bool = True, start_for_s: float | None = None) -> int:
+    """Run every unfinished cell, ``jobs`` at a time; 0 if all finished, 1 if some failed.
+
+    With ``start_for_s``, no cell starts after that many seconds: the running ones finish, and
+    the grid stops with the others left for the next sitting (status :data:`CELLS_LEFT`).
+    """
     from tqdm import tqdm
+
+    stop_starting = None if start_for_s is None else time.monotonic() + start_for_s
 
     check_configs(grid)
     every = grid.cells()  # builds and checks every cell's config: once
@@ -141,20 +148,14 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
     running: dict[int, tuple[Cell, subprocess.Popen]] = {}
     try:
         while todo or running:
-            for cell in _ready(grid, todo, running, jobs):
+            starting = stop_starting is None or time.monotonic() < stop_starting
+            for cell in _ready(grid, todo, running, jobs) if starting else []:
                 todo.remove(cell)
-                if finished_run(grid.run_dir(cell)):
-                    _finish(grid, cell, 0, bar)
-                    continue
-                try:
-                    process = _start(grid, cell)
-                except UserError as error:  # e.g. an offline cell's source folder is gone: the others go on
-                    grid.failed[cell.key] = str(error)
-                    bar.update(1)
-                    continue
-                running[process.pid] = (cell, process)
+                _launch(grid, cell, running, bar)
             if running:
                 _reap(grid, running, bar)
+            elif not starting:
+                break
     except KeyboardInterrupt:
         _stop(running)
         raise
@@ -162,7 +163,27 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True) -> int:
         bar.close()
     for key, reason in grid.failed.items():
         print(f"mtasp experiment: cell {key} failed: {reason}", file=sys.stderr)
-    return 1 if grid.failed else 0
+    if grid.failed:
+        return 1
+    if todo:
+        print(f"mtasp experiment: --start-for is over; {len(todo)} cells left for the next sitting "
+              f"(from {todo[0].key})", file=sys.stderr)
+        return CELLS_LEFT
+    return 0
+
+
+def _launch(grid: Grid, cell: Cell, running: dict[int, tuple[Cell, subprocess.Popen]], bar: tqdm) -> None:
+    """Start ``cell`` (or collect it, if its run already finished); a cell that cannot start fails alone."""
+    if finished_run(grid.run_dir(cell)):
+        _finish(grid, cell, 0, bar)
+        return
+    try:
+        process = _start(grid, cell)
+    except UserError as error:  # e.g. an offline cell's source folder is gone: the others go on
+        grid.failed[cell.key] = str(error)
+        bar.update(1)
+        return
+    running[process.pid] = (cell, process)
 
 
 def run_order(spec: ExperimentSpec, cell: Cell) -> tuple[int, int]:

@@ -86,3 +86,24 @@ def test_a_killed_grid_resumes_its_killed_cell_and_skips_finished_ones(tmp_path:
     for name, started in (("fast", 1), ("slow", 2)):  # nothing started again
         lines = (tmp_path / "work" / name / "seed1.log").read_text().splitlines()
         assert sum(line.startswith("$ ") for line in lines) == started, name
+
+
+def test_start_for_lets_the_running_cell_finish_and_leaves_the_rest(tmp_path: Path, monkeypatch) -> None:
+    """Once ``--start-for`` is over no cell starts; the one running finishes and is collected.
+    The clock is the runner's own, advanced past the limit as the first cell starts."""
+    from mtasp.experiment import runner
+    from mtasp.experiment.spec import load_spec
+
+    now = [0.0]
+    monkeypatch.setattr(runner.time, "monotonic", lambda: now[0])
+    start = runner._start
+
+    def start_and_run_out_of_time(grid, cell):
+        now[0] = 3600.0
+        return start(grid, cell)
+
+    monkeypatch.setattr(runner, "_start", start_and_run_out_of_time)
+    grid = runner.Grid(load_spec(_spec(tmp_path)), tmp_path / "results", tmp_path / "work")
+    assert runner.run_grid(grid, jobs=1, progress=False, start_for_s=60.0) == runner.CELLS_LEFT
+    assert (tmp_path / "results" / "fast" / "seed1" / "summary.json").is_file()
+    assert not (tmp_path / "work" / "slow").exists()  # never started
