@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mtasp.config.base import read_file, save_config, to_dict
+from mtasp.config.base import ConfigError, from_dict, read_file, save_config, to_dict
 from mtasp.errors import UserError
 from mtasp.experiment.results import SUMMARY, collect
 from mtasp.experiment.spec import SCRIPTED, Cell, ExperimentSpec, cells
@@ -118,16 +118,28 @@ def finished_run(run_dir: Path) -> bool:
 
 
 def check_configs(grid: Grid) -> None:
-    """A :class:`UserError` naming the first result or run folder whose config is not its cell's."""
+    """A :class:`UserError` naming the first result or run folder whose config is not its cell's.
+
+    A saved config is read as a config first, so a key added since it was written compares as its
+    default: a new option whose default keeps the old behaviour leaves a finished grid valid.
+    """
     for cell in cells(grid.spec):
         if cell.config is None:
             continue  # an offline cell's config is its source run's, made offline
         expected = to_dict(cell.config)
         for folder in (grid.result_dir(cell), grid.run_dir(cell)):
             path = folder / "config.yaml"
-            if path.is_file() and read_file(path) != expected:
+            if path.is_file() and _saved_config(path, type(cell.config)) != expected:
                 raise UserError(f"{path} is not the config the spec gives cell {cell.key} now (was the spec "
                                 f"edited?); move {folder} away to run the cell again with the new config")
+
+
+def _saved_config(path: Path, kind: type) -> dict:
+    try:
+        return to_dict(from_dict(kind, read_file(path)))
+    except ConfigError as error:
+        raise UserError(f"{path} is not a config this version reads ({error}); move {path.parent} away "
+                        "to run the cell again") from None
 
 
 def run_grid(grid: Grid, jobs: int, progress: bool = True, start_for_s: float | None = None) -> int:

@@ -87,7 +87,7 @@ def test_the_runner_builds_each_cells_command(tmp_path: Path) -> None:
 
 
 def test_results_of_another_config_are_refused_by_name(tmp_path: Path) -> None:
-    from mtasp.config.base import save_config
+    from mtasp.config.base import read_file, save_config
     from mtasp.experiment.runner import Grid, check_configs
 
     spec = load_spec(_write(tmp_path))
@@ -96,6 +96,15 @@ def test_results_of_another_config_are_refused_by_name(tmp_path: Path) -> None:
     grid.result_dir(cell).mkdir(parents=True)
     save_config(cell.config, grid.result_dir(cell) / "config.yaml")
     check_configs(grid)                                   # the same config: fine
+    saved = read_file(grid.result_dir(cell) / "config.yaml")
+    del saved["launcher"]["wait_for_intern_s"]            # written before the key existed
+    (grid.result_dir(cell) / "config.yaml").write_text(yaml.safe_dump(saved))
+    check_configs(grid)                                   # a key added since takes its default: fine
+    saved["launcher"]["retired_option"] = 1
+    (grid.result_dir(cell) / "config.yaml").write_text(yaml.safe_dump(saved))
+    with pytest.raises(UserError, match=r"config.yaml is not a config this version reads \(launcher.retired"):
+        check_configs(grid)
+    save_config(cell.config, grid.result_dir(cell) / "config.yaml")
     edited = load_spec(_write(tmp_path, set=["buffer.hindsight=future"]))
     with pytest.raises(UserError, match=r"results/N4/seed1/config.yaml is not the config the spec gives"):
         check_configs(Grid(edited, grid.results, grid.work))
