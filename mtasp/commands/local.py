@@ -23,11 +23,13 @@ from mtasp.commands.train import prepare_run_dir
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
+from mtasp.run import lock as run_lock
 from mtasp.run.metrics import read_table
 
 RANDOM_POLICY = "random_policy"
 ORACLE = "oracle"
 SCRIPTED = {RANDOM_POLICY: "a random policy", ORACLE: "the scripted oracle"}
+LOCK_TIMEOUT_S = 5.0  # the run folder's lock (mtasp.run.lock): a trainer that just died lets go in this time
 RANDOM_POLICY_STREAM = 0x72616E64  # "rand": the random policy's actions, a seed path of their own
 
 
@@ -52,8 +54,10 @@ def run(args: argparse.Namespace) -> int:
     from mtasp.learning.loop import baseline_config, run_algorithm1
 
     if args.resume is not None:
+        run_lock.check_not_running(args.resume, "--resume")
         config = resumable_config(args)
-        run_algorithm1(config, out_dir=args.resume, log=not args.quiet, resume=True)
+        with run_lock.holding(args.resume, LOCK_TIMEOUT_S):
+            run_algorithm1(config, out_dir=args.resume, log=not args.quiet, resume=True)
         return 0
     if args.from_goals is not None:
         from mtasp.intern.offline import default_run_dir, offline_run_config
@@ -65,12 +69,13 @@ def run(args: argparse.Namespace) -> int:
     if args.run_dir is None:
         raise UserError("--run-dir is required (the run folder to write)")
     prepare_run_dir(args.run_dir, args.overwrite)
-    if args.baseline in SCRIPTED:
-        rate = run_scripted_policy(baseline_config(config, "no_curriculum"), args.run_dir, args.baseline)
-        print(f"mtasp local: {SCRIPTED[args.baseline]} reaches {rate:.3f} of the evaluation goals",
-              file=sys.stderr)
-        return 0
-    run_algorithm1(baseline_config(config, args.baseline), out_dir=args.run_dir, log=not args.quiet)
+    with run_lock.holding(args.run_dir, LOCK_TIMEOUT_S):
+        if args.baseline in SCRIPTED:
+            rate = run_scripted_policy(baseline_config(config, "no_curriculum"), args.run_dir, args.baseline)
+            print(f"mtasp local: {SCRIPTED[args.baseline]} reaches {rate:.3f} of the evaluation goals",
+                  file=sys.stderr)
+            return 0
+        run_algorithm1(baseline_config(config, args.baseline), out_dir=args.run_dir, log=not args.quiet)
     return 0
 
 

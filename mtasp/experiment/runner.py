@@ -16,6 +16,8 @@ Killed at any moment (Ctrl-C, ``kill -9``: the cells die with the runner), a rer
 Cells run seed-major (every config at the first seed, then the next: a grid stopped between
 sittings is balanced). Offline-intern cells wait for their source cell (same seed), whose run
 folder's recorded goals they train on.
+A cell whose run folder another process holds (a second sitting beside this one) is left to
+it, with its offline cells, and the status is then 3, as when cells are left for later.
 A failed cell is reported with its log and the others go on; the exit status is then 1.
 A result or run folder made with another config than the spec's now (an edited spec) is
 an error naming it, before anything runs: results of two configs never mix.
@@ -35,6 +37,7 @@ from mtasp.config.base import ConfigError, from_dict, read_file, save_config, to
 from mtasp.errors import UserError
 from mtasp.experiment.results import SUMMARY, collect
 from mtasp.experiment.spec import SCRIPTED, Cell, ExperimentSpec, cells
+from mtasp.run import lock as run_lock
 from mtasp.run.metrics import read_table
 from mtasp.stack.processes import die_with_parent
 
@@ -57,6 +60,8 @@ class Grid:
     only: tuple[str, ...] = ()
     """Run only these configs (and the sources of their offline cells); empty: every config."""
     failed: dict[str, str] = field(default_factory=dict)
+    elsewhere: dict[str, int | None] = field(default_factory=dict)
+    """Cells another process is running now (their run folder's lock is held), by key: the holder's pid."""
 
     def cells(self) -> list[Cell]:
         """The cells to run, each keeping its config's place in the whole spec (tables follow it)."""
@@ -143,7 +148,7 @@ def _saved_config(path: Path, kind: type) -> dict:
 
 
 def run_grid(grid: Grid, jobs: int, progress: bool = True, start_for_s: float | None = None) -> int:
-    """Run every unfinished cell, ``jobs`` at a time; 0 if all finished, 1 if some failed.
+    """Run every unfinished cell, ``jobs`` at a time; 0 if all finished, 1 if some failed, else 3.
 
     With ``start_for_s``, no cell starts after that many seconds: the running ones finish, and
     the grid stops with the others left for the next sitting (status :data:`CELLS_LEFT`).
@@ -175,17 +180,28 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True, start_for_s: float | 
         bar.close()
     for key, reason in grid.failed.items():
         print(f"mtasp experiment: cell {key} failed: {reason}", file=sys.stderr)
+    for key, pid in grid.elsewhere.items():
+        by = f"process {pid} runs it" if pid else "its source cell runs elsewhere"
+        print(f"mtasp experiment: cell {key} was left to another sitting ({by}); run the grid "
+              "again once that is done to collect it", file=sys.stderr)
     if grid.failed:
         return 1
     if todo:
         print(f"mtasp experiment: --start-for is over; {len(todo)} cells left for the next sitting "
               f"(from {todo[0].key})", file=sys.stderr)
-        return CELLS_LEFT
-    return 0
+    return CELLS_LEFT if todo or grid.elsewhere else 0
 
 
 def _launch(grid: Grid, cell: Cell, running: dict[int, tuple[Cell, subprocess.Popen]], bar: tqdm) -> None:
-    """Start ``cell`` (or collect it, if its run already finished); a cell that cannot start fails alone."""
+    """Start ``cell`` (or collect it, if its run already finished); a cell that cannot start fails alone.
+
+    A cell whose run folder a live trainer holds (another sitting of this grid, started beside
+    this one) is left to it: starting it here would resume or overwrite the folder under it.
+    """
+    state = run_lock.probe(grid.run_dir(cell))
+    if state is not None and state.held:
+        grid.elsewhere[cell.key] = state.pid
+        return
     if finished_run(grid.run_dir(cell)):
         _finish(grid, cell, 0, bar)
         return
@@ -213,6 +229,10 @@ def _ready(grid: Grid, todo: list[Cell], running: dict, jobs: int) -> list[Cell]
             break
         if cell.grid.kind == "offline" and cell.source_key in busy:
             continue
+        if cell.grid.kind == "offline" and cell.source_key in grid.elsewhere:
+            grid.elsewhere[cell.key] = None  # waits for a source another process is running
+            todo.remove(cell)
+            return _ready(grid, todo, running, jobs)
         if cell.grid.kind == "offline" and cell.source_key in grid.failed:
             grid.failed[cell.key] = f"its source cell {cell.source_key} failed"
             todo.remove(cell)

@@ -1,11 +1,13 @@
 """The run folder's lock: one trainer at a time writes a run folder.
 
-The trainer holds an exclusive ``flock`` on ``RUN/.trainer.lock`` while it runs and keeps
+The trainer (the Cogment service, or ``mtasp local``'s loop) holds an exclusive ``flock`` on
+``RUN/.trainer.lock`` while it runs and keeps
 its pid in the file; a clean exit empties the file. The kernel drops the lock with the
 process however it ends, so:
 
-* a held lock means a live trainer: ``mtasp train --overwrite`` and ``--resume`` refuse
-  the folder, naming that process;
+* a held lock means a live trainer: ``mtasp train``/``mtasp local`` ``--overwrite`` and
+  ``--resume`` refuse the folder, naming that process, and ``mtasp experiment run`` leaves
+  such a cell to the sitting that runs it;
 * an unheld lock that still names a pid was left by a trainer that died: it is reported,
   then taken over.
 """
@@ -15,7 +17,8 @@ from __future__ import annotations
 import fcntl
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,3 +105,13 @@ def release(fd: int) -> None:
         os.ftruncate(fd, 0)
     finally:
         os.close(fd)
+
+
+@contextmanager
+def holding(run_dir: Path, timeout_s: float) -> Iterator[None]:
+    """:func:`hold` ``run_dir``'s lock for the ``with`` block, then :func:`release` it."""
+    fd = hold(run_dir, timeout_s)
+    try:
+        yield
+    finally:
+        release(fd)

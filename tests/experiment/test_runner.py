@@ -24,11 +24,12 @@ TINY = ["td3.batch_size=16", "network.hidden_sizes=[32,32]", "buffer.hindsight=n
 SLOW_EPISODES = 150
 
 
-def _spec(tmp_path: Path) -> Path:
+def _spec(tmp_path: Path, *extra: dict) -> Path:
     spec = {"name": "killed", "preset": "fetch-reach-quick", "set": TINY, "goals_per_episode": 2,
             "seeds": [1],
             "configs": [{"name": "fast", "baseline": "no_curriculum", "set": ["curriculum.episodes=2"]},
-                        {"name": "slow", "teachers": 2, "set": [f"curriculum.episodes={SLOW_EPISODES}"]}]}
+                        {"name": "slow", "teachers": 2, "set": [f"curriculum.episodes={SLOW_EPISODES}"]},
+                        *extra]}
     path = tmp_path / "spec.yaml"
     path.write_text(yaml.safe_dump(spec))
     return path
@@ -107,3 +108,27 @@ def test_start_for_lets_the_running_cell_finish_and_leaves_the_rest(tmp_path: Pa
     assert runner.run_grid(grid, jobs=1, progress=False, start_for_s=60.0) == runner.CELLS_LEFT
     assert (tmp_path / "results" / "fast" / "seed1" / "summary.json").is_file()
     assert not (tmp_path / "work" / "slow").exists()  # never started
+
+
+def test_a_cell_another_sitting_runs_is_left_to_it_with_its_offline_cell(tmp_path: Path, capsys) -> None:
+    """Two sittings of one grid at once: a cell whose run folder a live trainer holds is neither
+    resumed nor overwritten under it, and the offline cell that needs its goals waits too."""
+    pytest.importorskip("gymnasium_robotics")
+    from mtasp.experiment import runner
+    from mtasp.experiment.spec import load_spec
+    from mtasp.run import lock as run_lock
+
+    spec = load_spec(_spec(tmp_path, {"name": "slow-offline", "offline_from": "slow"}))
+    grid = runner.Grid(spec, tmp_path / "results", tmp_path / "work")
+    slow_run = tmp_path / "work" / "slow" / "seed1"
+    slow_run.mkdir(parents=True)
+    (slow_run / "metrics.csv").write_text("episode\n1\n")   # the other sitting's work so far
+    with run_lock.holding(slow_run, 0.0):
+        assert runner.run_grid(grid, jobs=1, progress=False) == runner.CELLS_LEFT
+    assert (tmp_path / "results" / "fast" / "seed1" / "summary.json").is_file()
+    assert (slow_run / "metrics.csv").read_text() == "episode\n1\n"   # untouched
+    assert not (tmp_path / "work" / "slow" / "seed1.log").exists()     # never started here
+    assert not (tmp_path / "work" / "slow-offline").exists()
+    assert set(grid.elsewhere) == {"slow/seed1", "slow-offline/seed1"}
+    left = f"cell slow/seed1 was left to another sitting (process {os.getpid()} runs it)"
+    assert left in capsys.readouterr().err

@@ -159,3 +159,20 @@ def test_the_distributed_offline_intern_trains_on_a_local_runs_goals(tmp_path: P
     assert [int(row["episode"]) for row in read_table(offline, "metrics")] == list(
         range(1, len(valid_episodes) + 1))
     assert read_table(offline, "eval")[-1]["success_rate"] != ""
+
+
+def test_a_local_run_holds_its_folder_so_overwrite_and_resume_refuse_it(tmp_path: Path, capsys) -> None:
+    """``mtasp local`` takes the run folder's lock (mtasp.run.lock), as the Cogment trainer does: a
+    second ``--overwrite`` or ``--resume`` of a folder in use is refused and removes nothing."""
+    from mtasp.run import lock as run_lock
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.csv").write_text("episode\n1\n")
+    with run_lock.holding(run, 0.0):
+        assert main(["local", "--preset", "fetch-reach-quick", "--run-dir", str(run), "--overwrite",
+                     "--quiet"]) == 2
+        assert "is in use" in capsys.readouterr().err
+        assert main(["local", "--resume", str(run), "--quiet"]) == 2
+        assert "is in use" in capsys.readouterr().err
+    assert (run / "metrics.csv").read_text() == "episode\n1\n"
