@@ -13,14 +13,13 @@ import argparse
 import asyncio
 import json
 import logging
-import os
-import signal
 import sys
 from pathlib import Path
 
 from mtasp.config.base import ConfigError, from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
+from mtasp.stack.processes import stop_on_sigint_or_sigterm
 
 from .launcher import STATS_FILE, Launcher, LaunchStats
 from .trials import Endpoints
@@ -57,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as error:  # e.g. an offline.goals that is not a goal dataset
         print(f"launcher: error: {error}", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c)
+    stop_on_sigint_or_sigterm()  # the supervisor stops it with SIGINT; timeout, systemd with SIGTERM
     code = 0
     try:
         asyncio.run(launcher.run())
@@ -73,12 +72,6 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as error:  # e.g. a full disk: the run's other files say what happened
             print(f"launcher: error: cannot write {STATS_FILE}: {error}", file=sys.stderr)
     return code
-
-
-def _sigterm_as_ctrl_c(signum: int, frame: object) -> None:
-    """SIGTERM (from ``mtasp train``, ``timeout``, systemd): one Ctrl-C, however many SIGTERMs come."""
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    os.kill(os.getpid(), signal.SIGINT)  # asyncio.run's own Ctrl-C handling: cancel the run, clean up
 
 
 def previous_stats(path: Path) -> LaunchStats:

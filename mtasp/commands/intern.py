@@ -3,8 +3,9 @@
 The intern is a Cogment client actor: it joins the run's training trials, attempts the
 teachers' goals from s0 (never seeing their actions), learns in this process, and writes
 ``RUN_DIR/intern/`` (eval.csv next to the student's success rate, plot.png, stats.json,
-checkpoint/). It stops when the run ends; Ctrl-C (or a kill) detaches it at any time without
-disturbing the run. Endpoints default to the run's ``services.json``.
+checkpoint/). It stops when the run ends; Ctrl-C or SIGTERM detaches it at any time, its
+results written, without disturbing the run (nor does a SIGKILL). Endpoints default to the
+run's ``services.json``.
 """
 
 from __future__ import annotations
@@ -31,11 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from mtasp.intern.live import InternRun, LiveIntern
     from mtasp.sdk.context import configure_logging
+    from mtasp.stack.processes import stop_on_sigint_or_sigterm
 
     for flag, url in (("--orchestrator", args.orchestrator), ("--model-registry", args.model_registry)):
         if url is not None and not valid_endpoint(url):
             raise UserError(f"{flag}: expected an endpoint like grpc://127.0.0.1:9000, got {url!r}")
     configure_logging(args.log_level)
+    stop_on_sigint_or_sigterm()  # Compose detaches it with SIGINT, a plain kill with SIGTERM
     intern_run = InternRun.open(args.run, args.orchestrator, args.model_registry)
     intern = LiveIntern(intern_run)
     try:

@@ -79,6 +79,23 @@ def die_with_parent() -> None:
         _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
+def stop_on_sigint_or_sigterm() -> None:
+    """Make SIGINT a Ctrl-C and SIGTERM one Ctrl-C (however many come), in a process run by ``asyncio.run``.
+
+    SIGINT is how the supervisor and Compose stop the launcher and the intern. Python leaves a
+    SIGINT that the process inherited as ignored (a job started with ``&`` by a script, ``nohup``)
+    ignored, and ``asyncio.run`` then installs no Ctrl-C handling: the stop request did nothing,
+    and the run went on to its end. The request is ours, so it is taken whatever was inherited.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c)
+
+
+def _sigterm_as_ctrl_c(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    os.kill(os.getpid(), signal.SIGINT)  # asyncio.run's own Ctrl-C handling: cancel the run, clean up
+
+
 def python_module(module: str) -> list[str]:
     """argv running ``python -m module`` so that the working directory cannot shadow any module.
 

@@ -29,9 +29,17 @@ RUN = [*QUICK, "--set", f"curriculum.episodes={EPISODES}", "--set", f"curriculum
        "--set", "launcher.retry_backoff_s=0.5", "--no-progress"]
 
 
-def start(*args: str) -> subprocess.Popen:
+def start(*args: str, as_background_job: bool = False) -> subprocess.Popen:
+    """``mtasp train ARGS``; ``as_background_job``: as ``mtasp train ... &`` in a script starts it,
+    with SIGINT and SIGQUIT ignored (which its children inherit)."""
     return subprocess.Popen([sys.executable, "-m", "mtasp", "train", *args], cwd=REPO, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=_ignore_sigint if as_background_job else None)
+
+
+def _ignore_sigint() -> None:
+    for sig in (signal.SIGINT, signal.SIGQUIT):
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def metrics_rows(run_dir: Path) -> int:

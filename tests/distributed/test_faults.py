@@ -281,7 +281,9 @@ def test_two_registries_on_one_port_the_second_is_refused(tmp_path: Path):
 @pytest.mark.slow
 def test_sigterm_stops_mtasp_train_cleanly_and_the_resumed_run_carries_the_stats_on(tmp_path: Path):
     run_dir = tmp_path / "run"
-    process = start(*RUN, "--run-dir", str(run_dir))
+    # Started as a script's background job: before the fix its launcher, inheriting an ignored
+    # SIGINT, never stopped (the supervisor's SIGINT and its own SIGTERM handler did nothing).
+    process = start(*RUN, "--run-dir", str(run_dir), as_background_job=True)
     wait_for_episodes(process, run_dir, 1)
     actors = service_pid(run_dir, "actors")
     os.kill(actors, signal.SIGKILL)  # lost trials, retried: counts the stats must keep
