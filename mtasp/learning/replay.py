@@ -51,6 +51,12 @@ def transition_fields(spec: TaskSpec, with_goal: bool,
     return fields
 
 
+def ring_slots(position: int, added: int, capacity: int, start: int, end: int) -> np.ndarray:
+    """The slots of the ``start``-th to ``end``-th added transitions in a ring of ``capacity`` whose
+    next write goes to ``position`` after ``added`` transitions (the newest sit just before it)."""
+    return (position - added + np.arange(start, end)) % capacity
+
+
 class ReplayBuffer:
     """A ring buffer of transitions; once full, new transitions overwrite the oldest."""
 
@@ -128,7 +134,7 @@ class ReplayBuffer:
     def slots(self, start: int, end: int) -> np.ndarray:
         """The ring slots of the transitions added ``start``-th to ``end``-th (the newest: just before
         :attr:`position`)."""
-        return (self._next - self.added + np.arange(start, end)) % self.capacity
+        return ring_slots(self._next, self.added, self.capacity, start, end)
 
     def restore(self, arrays: Mapping[str, np.ndarray], position: int, added: int,
                 capacity: int | None = None) -> None:

@@ -262,6 +262,8 @@ def _buffers(learner: MTASPLearner) -> dict[str, ReplayBuffer]:
 
 def _load_replay(buffer: ReplayBuffer, final: Path, meta: dict[str, Any]) -> None:
     """Refill ``buffer`` from its segments: as it was when it fit ``buffer_tail``, else its newest ones."""
+    from mtasp.learning.replay import ring_slots
+
     if "file" in meta:  # format 1: the buffer in one file, as state() laid it out
         _restore(buffer, final, load_arrays(str(final / meta["file"])), int(meta["next"]), meta)
         return
@@ -274,8 +276,8 @@ def _load_replay(buffer: ReplayBuffer, final: Path, meta: dict[str, Any]) -> Non
         if not meta["exact"]:
             _restore(buffer, final, arrays, size, meta)
             return
-        # The saved buffer's own layout: transition t sat in slot (next - added + t) mod capacity.
-        slots = (int(meta["next"]) - added + np.arange(added - size, added)) % int(meta["capacity"])
+        # The saved buffer's own layout: each transition back in the slot it sat in.
+        slots = ring_slots(int(meta["next"]), added, int(meta["capacity"]), added - size, added)
         ring = {key: np.empty_like(values) for key, values in arrays.items()}
         for key, values in arrays.items():
             ring[key][slots] = values
