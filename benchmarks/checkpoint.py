@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,19 +27,17 @@ from mtasp.tasks.catalog import task_spec
 def fill(learner: MTASPLearner, count: int, rng: np.random.Generator) -> None:
     """``count`` transitions of random content in every buffer (content does not change the cost)."""
     for buffer in [agent.buffer for agent in learner.agents.values()] + [learner.demos]:
+        stored = {name: buffer._data[name] for name in buffer.fields}
         for start in range(0, count, 10_000):
             size = min(10_000, count - start)
-            stored = {name: buffer._data[name] for name in buffer.fields}
             batch = {name: rng.integers(0, 2, (size, *values.shape[1:]), dtype=np.uint8).astype(values.dtype)
                      for name, values in stored.items()}
             buffer.add(batch)
 
 
 def timed_save(run_dir: Path, learner: MTASPLearner, episode: int, tail: int) -> dict[str, float]:
-    started = time.perf_counter()
     report = save_checkpoint(run_dir, learner, TrainerState(episode=episode), tail)
-    return {"seconds": time.perf_counter() - started, "bytes": report.bytes,
-            "written_bytes": report.written_bytes}
+    return {"seconds": report.seconds, "bytes": report.bytes, "written_bytes": report.written_bytes}
 
 
 def main() -> None:
