@@ -166,9 +166,8 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True, start_for_s: float | 
     try:
         while todo or running:
             starting = stop_starting is None or time.monotonic() < stop_starting
-            for cell in _ready(grid, todo, running, jobs) if starting else []:
-                todo.remove(cell)
-                _launch(grid, cell, running, bar)
+            if starting:
+                _fill(grid, todo, running, jobs, bar)
             if running:
                 _reap(grid, running, bar)
             elif not starting:
@@ -190,6 +189,16 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True, start_for_s: float | 
         print(f"mtasp experiment: --start-for is over; {len(todo)} cells left for the next sitting "
               f"(from {todo[0].key})", file=sys.stderr)
     return CELLS_LEFT if todo or grid.elsewhere else 0
+
+
+def _fill(grid: Grid, todo: list[Cell], running: dict[int, tuple[Cell, subprocess.Popen]], jobs: int,
+          bar: tqdm) -> None:
+    """Launch ready cells until every job slot runs one or none is ready. A cell that does not
+    take a slot (collected, failed to start, left to another sitting) frees it for the next."""
+    while ready := _ready(grid, todo, running, jobs):
+        for cell in ready:
+            todo.remove(cell)
+            _launch(grid, cell, running, bar)
 
 
 def _launch(grid: Grid, cell: Cell, running: dict[int, tuple[Cell, subprocess.Popen]], bar: tqdm) -> None:
