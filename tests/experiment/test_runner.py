@@ -132,3 +132,32 @@ def test_a_cell_another_sitting_runs_is_left_to_it_with_its_offline_cell(tmp_pat
     assert set(grid.elsewhere) == {"slow/seed1", "slow-offline/seed1"}
     left = f"cell slow/seed1 was left to another sitting (process {os.getpid()} runs it)"
     assert left in capsys.readouterr().err
+
+
+def test_a_cell_that_takes_no_slot_frees_it_for_the_next_at_once(tmp_path: Path, monkeypatch) -> None:
+    """Two jobs; the first cell is left to another sitting and the second starts: the third runs
+    beside it, its slot filled before the runner waits on the running cell."""
+    pytest.importorskip("gymnasium_robotics")
+    from mtasp.experiment import runner
+    from mtasp.experiment.spec import load_spec
+    from mtasp.run import lock as run_lock
+
+    quick = {"baseline": "no_curriculum", "set": ["curriculum.episodes=2"]}
+    spec_file = tmp_path / "spec.yaml"
+    spec_file.write_text(yaml.safe_dump({
+        "name": "slots", "preset": "fetch-reach-quick", "set": TINY, "goals_per_episode": 2, "seeds": [1],
+        "configs": [{"name": name, **quick} for name in ("held", "second", "third")]}))
+    grid = runner.Grid(load_spec(spec_file), tmp_path / "results", tmp_path / "work")
+    reap, side_by_side = runner._reap, []
+
+    def reap_counting(grid, running, bar):
+        side_by_side.append(sorted(cell.key for cell, _ in running.values()))
+        return reap(grid, running, bar)
+
+    monkeypatch.setattr(runner, "_reap", reap_counting)
+    held = tmp_path / "work" / "held" / "seed1"
+    held.mkdir(parents=True)
+    with run_lock.holding(held, 0.0):
+        assert runner.run_grid(grid, jobs=2, progress=False) == runner.CELLS_LEFT
+    assert side_by_side[0] == ["second/seed1", "third/seed1"]
+    assert set(grid.elsewhere) == {"held/seed1"}
