@@ -132,9 +132,9 @@ class OfflineConfig(ConfigBase):
     """An offline run (``mtasp train --from-goals RUN``): recorded goals instead of teachers."""
 
     goals: str = ""
-    """A goal dataset (``goals.jsonl``) whose recorded s0 and valid goals the training trials play
-    again, in the recorded episode order, for a fresh student with no teachers; empty: teachers set
-    the goals."""
+    """A goal dataset (``goals.jsonl``, or its archive ``goals.jsonl.gz``) whose recorded s0 and
+    valid goals the training trials play again, in the recorded episode order, for a fresh student
+    with no teachers; empty: teachers set the goals."""
 
 
 @dataclass(frozen=True)

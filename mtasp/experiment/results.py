@@ -10,7 +10,10 @@
 * ``summary.json`` (written last: its presence marks the cell finished): the cell, the final
   budget on every axis, final success, AUC, the budget to sustained 90%, coverage, intern.
 
-No weights, replay buffers or goal dataset: those stay in the work folder.
+and, for a cell an offline config trains on, ``goals.jsonl.gz``: the goal dataset archived
+(about 0.9 MB for a 300-episode driving cell), so the offline cell can run in a later sitting,
+on another machine, after the work folder is gone. No weights or replay buffers: those stay in
+the work folder.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from typing import Any
 from mtasp.atomic import atomic_write, replace_directory, staging_dir
 from mtasp.experiment.spec import Cell
 from mtasp.experiment.stats import auc, sustained_index
+from mtasp.run.goal_dataset import ARCHIVE_NAME, FILE_NAME, archive_goal_dataset
 from mtasp.run.metrics import BUDGET_AXES, read_table
 
 SUMMARY = "summary.json"
@@ -78,8 +82,9 @@ def summarize(cell: Cell, rows: list[dict[str, float]], metrics: list[dict[str, 
     return summary
 
 
-def collect(cell: Cell, run_dir: Path, result_dir: Path) -> dict[str, Any]:
-    """Write ``result_dir`` (whole, atomically) from the finished run in ``run_dir``; the summary."""
+def collect(cell: Cell, run_dir: Path, result_dir: Path, keep_goals: bool = False) -> dict[str, Any]:
+    """Write ``result_dir`` (whole, atomically) from the finished run in ``run_dir``; the summary.
+    With ``keep_goals`` (the cell is an offline cell's source), its goal dataset is archived too."""
     rows, metrics = eval_rows(run_dir), slim_metrics(run_dir)
     summary = summarize(cell, rows, metrics)
     result_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -89,6 +94,8 @@ def collect(cell: Cell, run_dir: Path, result_dir: Path) -> dict[str, Any]:
     (staging / "eval.csv").write_text(_csv(rows))
     if metrics:
         (staging / "metrics.csv").write_text(_csv(metrics))
+    if keep_goals:
+        archive_goal_dataset(run_dir / FILE_NAME, staging / ARCHIVE_NAME)
     atomic_write(staging / SUMMARY, (json.dumps(summary, indent=1) + "\n").encode())
     replace_directory(staging, result_dir)
     return summary

@@ -14,8 +14,10 @@ Killed at any moment (Ctrl-C, ``kill -9``: the cells die with the runner), a rer
 * starts the others afresh (a run folder without a checkpoint is replaced).
 
 Cells run seed-major (every config at the first seed, then the next: a grid stopped between
-sittings is balanced). Offline-intern cells wait for their source cell (same seed), whose run
-folder's recorded goals they train on.
+sittings is balanced). Offline-intern cells wait for their source cell (same seed), whose
+recorded goals they train on: its run folder's ``goals.jsonl``, or, once that folder is gone,
+the archive ``goals.jsonl.gz`` its result keeps (every offline source's result does; one
+collected before results kept it gets it on the next run while its run folder is still here).
 A cell whose run folder another process holds (a second sitting beside this one) is left to
 it, with its offline cells, and the status is then 3, as when cells are left for later.
 A failed cell is reported with its log and the others go on; the exit status is then 1.
@@ -38,6 +40,7 @@ from mtasp.errors import UserError
 from mtasp.experiment.results import SUMMARY, collect
 from mtasp.experiment.spec import SCRIPTED, Cell, ExperimentSpec, cells
 from mtasp.run import lock as run_lock
+from mtasp.run.goal_dataset import ARCHIVE_NAME, FILE_NAME, archive_goal_dataset, dataset_in
 from mtasp.run.metrics import read_table
 from mtasp.stack.processes import die_with_parent
 
@@ -82,6 +85,19 @@ class Grid:
     def done(self, cell: Cell) -> bool:
         return (self.result_dir(cell) / SUMMARY).is_file()
 
+    def is_source(self, cell: Cell) -> bool:
+        """Whether an offline config trains on this cell's goals (its result then keeps them)."""
+        return any(other.offline_from == cell.grid.name for other in self.spec.configs)
+
+    def goals_of(self, cell: Cell) -> Path:
+        """The folder holding ``cell``'s goal dataset: its run folder, else its result's archive."""
+        for folder in (self.run_dir(cell), self.result_dir(cell)):
+            if dataset_in(folder) is not None:
+                return folder
+        raise UserError(f"the goals of cell {cell.key} are neither in {self.run_dir(cell)}/{FILE_NAME} "
+                        f"nor in {self.result_dir(cell)}/{ARCHIVE_NAME} (its result predates archived goals "
+                        f"and its run folder is gone: remove {self.result_dir(cell)} to run it again)")
+
 
 def command(grid: Grid, cell: Cell) -> list[str]:
     """The command line of ``cell``: a fresh start, or a resume from its checkpoint."""
@@ -94,11 +110,7 @@ def command(grid: Grid, cell: Cell) -> list[str]:
         return [*tool, "--resume", str(run_dir), *quiet]
     fresh = ["--run-dir", str(run_dir), "--overwrite", *quiet]
     if cell.grid.kind == "offline":
-        source = grid.run_dir(_source(grid, cell))
-        if not (source / "goals.jsonl").is_file():
-            raise UserError(f"cell {cell.key} trains on {source}/goals.jsonl, which is missing (the source "
-                            f"cell's run folder is gone: remove {grid.result_dir(_source(grid, cell))} "
-                            "to run it again)")
+        source = grid.goals_of(_source(grid, cell))
         return [*tool, "--from-goals", str(source), *fresh, *[f"--set={item}" for item in cell.overrides]]
     config_file = run_dir.with_suffix(".yaml")
     config_file.parent.mkdir(parents=True, exist_ok=True)
@@ -159,6 +171,7 @@ def run_grid(grid: Grid, jobs: int, progress: bool = True, start_for_s: float | 
 
     check_configs(grid)
     every = grid.cells()  # builds and checks every cell's config: once
+    archive_missing_goals(grid, every)
     todo = sorted((cell for cell in every if not grid.done(cell)), key=lambda c: run_order(grid.spec, c))
     total = len(every)
     bar = tqdm(total=total, initial=total - len(todo), unit="cell", desc=grid.spec.name, disable=not progress)
@@ -199,6 +212,16 @@ def _fill(grid: Grid, todo: list[Cell], running: dict[int, tuple[Cell, subproces
         for cell in ready:
             todo.remove(cell)
             _launch(grid, cell, running, bar)
+
+
+def archive_missing_goals(grid: Grid, every: list[Cell]) -> None:
+    """Archive into its result the goals of every finished source cell collected before results
+    kept them, while its run folder still holds them (the offline cells can then run anywhere)."""
+    for cell in every:
+        archive = grid.result_dir(cell) / ARCHIVE_NAME
+        if (grid.is_source(cell) and grid.done(cell) and not archive.is_file()
+                and finished_run(grid.run_dir(cell)) and (grid.run_dir(cell) / FILE_NAME).is_file()):
+            archive_goal_dataset(grid.run_dir(cell) / FILE_NAME, archive)
 
 
 def _launch(grid: Grid, cell: Cell, running: dict[int, tuple[Cell, subprocess.Popen]], bar: tqdm) -> None:
@@ -294,7 +317,7 @@ def _planned(cell: Cell) -> str:
 def _finish(grid: Grid, cell: Cell, code: int, bar: tqdm) -> None:
     if code == 0:
         try:
-            collect(cell, grid.run_dir(cell), grid.result_dir(cell))
+            collect(cell, grid.run_dir(cell), grid.result_dir(cell), keep_goals=grid.is_source(cell))
         except (OSError, ValueError, KeyError) as error:
             grid.failed[cell.key] = f"its result could not be collected ({error}); see {grid.log(cell)}"
     else:

@@ -1,7 +1,8 @@
 """The offline intern: a fresh student trained, with no teachers, on an earlier run's goals.
 
 ``mtasp train --from-goals RUN_DIR [--run-dir NEW]`` writes a run whose config has
-``offline.goals`` = ``RUN_DIR/goals.jsonl`` and ``curriculum.mode`` = ``none``. Its training
+``offline.goals`` = ``RUN_DIR/goals.jsonl`` (or the archive ``goals.jsonl.gz``: RUN_DIR may be
+a grid cell's committed result folder) and ``curriculum.mode`` = ``none``. Its training
 trials are offline trials (:mod:`mtasp.trial.turn`): each restores a recorded s0 bit for bit and
 sets the recorded goal, and the new student attempts it. Episode ``e`` of the new run
 plays the valid goals of the ``e``-th recorded episode that has any, in recorded order
@@ -18,7 +19,7 @@ from pathlib import Path
 from mtasp.config.base import ConfigError, apply_overrides, from_dict, read_file, to_dict
 from mtasp.config.run import RunConfig, load_run_config
 from mtasp.errors import UserError
-from mtasp.run.goal_dataset import FILE_NAME, GoalRecord, read_goal_dataset
+from mtasp.run.goal_dataset import FILE_NAME, GoalRecord, dataset_in, read_goal_dataset
 from mtasp.seeding import derive_seed
 from mtasp.trial.plan import TrialPlan
 
@@ -69,9 +70,11 @@ def offline_config(config: RunConfig, source: Path) -> RunConfig:
     No teachers (``curriculum.mode`` = ``none``), no trained intern, one episode per recorded
     episode; the goal file must exist, hold records of ``config.task`` and some valid goal.
     """
-    goals = (source / FILE_NAME).resolve()
-    if not goals.is_file():
-        raise UserError(f"--from-goals {source}: no goal dataset ({goals} does not exist)")
+    goals = dataset_in(source)
+    if goals is None:
+        raise UserError(f"--from-goals {source}: no goal dataset ({(source / FILE_NAME).resolve()} "
+                        "does not exist, nor its archive .gz)")
+    goals = goals.resolve()
     curriculum = dataclasses.replace(config.curriculum, mode="none", train_intern=False)
     offline = dataclasses.replace(config, curriculum=curriculum,
                                   offline=dataclasses.replace(config.offline, goals=str(goals)))

@@ -13,11 +13,16 @@ Crash safety: the file is only ever appended to, one whole line per ``write`` fo
 ``flush`` and ``fsync``. A crash can leave at most a torn last line (no newline); the
 reader ignores it and :class:`GoalDatasetWriter` cuts it off before appending, so every
 complete record survives and no half record is ever read.
+
+A finished dataset may also be kept as ``goals.jsonl.gz`` (:func:`archive_goal_dataset`: a grid
+commits the goals its offline cells train on beside their source's results); every reader takes
+either.
 """
 
 from __future__ import annotations
 
 import base64
+import gzip
 import json
 import os
 from collections.abc import Iterable
@@ -26,11 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mtasp.atomic import cut_torn_tail, with_path
+from mtasp.atomic import atomic_write, cut_torn_tail, with_path
 from mtasp.errors import UserError
 from mtasp.tasks.base import StartState
 
 FILE_NAME = "goals.jsonl"
+ARCHIVE_NAME = "goals.jsonl.gz"
 
 
 @dataclass(frozen=True)
@@ -103,20 +109,36 @@ class GoalDatasetWriter:
         self.close()
 
 
+def dataset_in(folder: Path) -> Path | None:
+    """The goal dataset a folder holds: ``goals.jsonl`` (a run), else ``goals.jsonl.gz`` (an archive)."""
+    for name in (FILE_NAME, ARCHIVE_NAME):
+        if (Path(folder) / name).is_file():
+            return Path(folder) / name
+    return None
+
+
+def archive_goal_dataset(source: Path, archive: Path) -> None:
+    """Write the finished dataset ``source`` gzipped to ``archive``, the same bytes for the same goals
+    (no timestamp in the gzip header), so a recommitted archive is no change."""
+    atomic_write(archive, gzip.compress(Path(source).read_bytes(), compresslevel=9, mtime=0))
+
+
 def read_goal_dataset(path: str | Path) -> list[GoalRecord]:
-    """Every complete record of a goal dataset (a file, or a run folder holding ``goals.jsonl``).
+    """Every complete record of a goal dataset (a file, gzipped or not, or a folder holding one).
 
     A torn last line is skipped; a corrupt line elsewhere raises :class:`UserError` naming it.
     """
     path = Path(path)
     if path.is_dir():
-        path = path / FILE_NAME
+        path = dataset_in(path) or path / FILE_NAME
     if not path.is_file():
         raise UserError(f"no goal dataset at {path}")
     try:
         data = path.read_bytes()
+        if path.name.endswith(".gz"):
+            data = gzip.decompress(data)
         lines = data[:data.rfind(b"\n") + 1].decode("utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as error:
+    except (OSError, EOFError, UnicodeDecodeError) as error:  # gzip.BadGzipFile is an OSError
         raise UserError(f"{path}: cannot read it as a goal dataset ({error})") from None
     records = []
     for number, line in enumerate(lines, start=1):

@@ -161,3 +161,53 @@ def test_a_cell_that_takes_no_slot_frees_it_for_the_next_at_once(tmp_path: Path,
         assert runner.run_grid(grid, jobs=2, progress=False) == runner.CELLS_LEFT
     assert side_by_side[0] == ["second/seed1", "third/seed1"]
     assert set(grid.elsewhere) == {"held/seed1"}
+
+
+def test_an_offline_cell_runs_from_its_sources_archived_goals_once_work_is_gone(tmp_path: Path) -> None:
+    """The source's result keeps its goals (``goals.jsonl.gz``); one collected before that gets them
+    on the next run; and an offline cell then runs in a later sitting with no work folder left."""
+    pytest.importorskip("gymnasium_robotics")
+    import shutil
+
+    from mtasp.experiment import runner
+    from mtasp.experiment.spec import load_spec
+    from mtasp.run.goal_dataset import read_goal_dataset
+
+    spec_file = tmp_path / "spec.yaml"
+    spec_file.write_text(yaml.safe_dump({
+        "name": "archive", "preset": "fetch-reach-quick", "set": [*TINY, "curriculum.episodes=2"],
+        "goals_per_episode": 2, "seeds": [1],
+        "configs": [{"name": "source", "teachers": 1},
+                    {"name": "source-offline", "offline_from": "source"}]}))
+    results, work = tmp_path / "results", tmp_path / "work"
+
+    def run_grid() -> int:
+        return runner.run_grid(runner.Grid(load_spec(spec_file), results, work), jobs=1, progress=False)
+
+    assert run_grid() == 0
+    archive = results / "source" / "seed1" / "goals.jsonl.gz"
+    recorded = [r.to_json() for r in read_goal_dataset(work / "source" / "seed1")]
+    assert [r.to_json() for r in read_goal_dataset(archive)] == recorded
+
+    archive.unlink()                      # a result collected before results kept the goals
+    assert run_grid() == 0
+    assert [r.to_json() for r in read_goal_dataset(archive)] == recorded
+
+    shutil.rmtree(work)                   # a later sitting, on another machine
+    offline_result = results / "source-offline" / "seed1"
+    first_eval = _untimed(offline_result / "eval.csv")
+    shutil.rmtree(offline_result)
+    assert run_grid() == 0
+    assert _untimed(offline_result / "eval.csv") == first_eval   # the same goals, the same run
+    log = (work / "source-offline" / "seed1.log").read_text()
+    assert f"--from-goals {results / 'source' / 'seed1'}" in log
+    config = yaml.safe_load((offline_result / "config.yaml").read_text())
+    assert config["offline"]["goals"] == str(archive.resolve())
+
+
+def _untimed(table: Path) -> list[dict[str, str]]:
+    """A table's rows without its clock columns (wall and CPU seconds differ between two runs)."""
+    import csv
+
+    with table.open(newline="") as handle:
+        return [{k: v for k, v in row.items() if not k.endswith("_s")} for row in csv.DictReader(handle)]

@@ -77,7 +77,8 @@ def test_the_runner_builds_each_cells_command(tmp_path: Path) -> None:
     (grid.run_dir(by_key["N4/seed1"]) / "checkpoint").mkdir(parents=True)
     (grid.run_dir(by_key["N4/seed1"]) / "checkpoint" / "manifest.json").write_text("{}")
     assert command(grid, by_key["N4/seed1"])[4:6] == ["--resume", str(grid.run_dir(by_key["N4/seed1"]))]
-    with pytest.raises(UserError, match=r"N1/seed1/goals\.jsonl, which is missing"):
+    neither = r"goals of cell N1/seed1 are neither in .*N1/seed1/goals\.jsonl nor in .*/goals\.jsonl\.gz"
+    with pytest.raises(UserError, match=neither):
         command(grid, by_key["N1-offline/seed1"])
     (grid.run_dir(by_key["N1/seed1"])).mkdir(parents=True)
     (grid.run_dir(by_key["N1/seed1"]) / "goals.jsonl").write_text("")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mtasp.errors import UserError
-from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord, read_goal_dataset
+from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord, archive_goal_dataset, read_goal_dataset
 from mtasp.tasks.base import StartState
 
 
@@ -48,4 +48,26 @@ def test_a_corrupt_line_in_the_middle_is_named(tmp_path: Path):
     path = tmp_path / "goals.jsonl"
     path.write_text(record(0).to_json() + "\n{not json\n" + record(1).to_json() + "\n")
     with pytest.raises(UserError, match=r"goals.jsonl:2: not a goal record"):
+        read_goal_dataset(path)
+
+
+def test_an_archived_dataset_reads_as_the_dataset_and_is_the_same_bytes_each_time(tmp_path: Path):
+    run, results = tmp_path / "run", tmp_path / "results"
+    run.mkdir()
+    results.mkdir()
+    with GoalDatasetWriter(run / "goals.jsonl") as writer:
+        writer.append([record(i) for i in range(4)])
+    archive_goal_dataset(run / "goals.jsonl", results / "goals.jsonl.gz")
+    first = (results / "goals.jsonl.gz").read_bytes()
+    assert len(first) < (run / "goals.jsonl").stat().st_size
+    archived, original = read_goal_dataset(results), read_goal_dataset(run)  # a folder finds either file
+    assert [r.to_json() for r in archived] == [r.to_json() for r in original]
+    archive_goal_dataset(run / "goals.jsonl", results / "goals.jsonl.gz")
+    assert (results / "goals.jsonl.gz").read_bytes() == first  # no timestamp: recommitting changes nothing
+
+
+def test_a_damaged_archive_is_named(tmp_path: Path):
+    path = tmp_path / "goals.jsonl.gz"
+    path.write_bytes(b"not gzip at all")
+    with pytest.raises(UserError, match=r"goals.jsonl.gz: cannot read it as a goal dataset"):
         read_goal_dataset(path)
