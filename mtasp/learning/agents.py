@@ -37,8 +37,9 @@ from mtasp.trial.rollout import Phase
 
 
 def _phase_transitions(phase: Phase, index: np.ndarray, scaler: ActionScaler, teacher: int,
-                       goals: np.ndarray | None) -> Transitions:
-    """The fields every transition has, for the steps ``index`` of ``phase``."""
+                       goals: np.ndarray | None, pooled_maps: np.ndarray | None) -> Transitions:
+    """The fields every transition has, for the steps ``index`` of ``phase``; with ``pooled_maps``
+    (:meth:`Agent.pool_phase_maps` of the phase), the pooled-map cache fields as well."""
     out = {
         "vector": phase.vectors[index],
         "next_vector": phase.vectors[index + 1],
@@ -49,13 +50,16 @@ def _phase_transitions(phase: Phase, index: np.ndarray, scaler: ActionScaler, te
         out["goal"] = np.asarray(goals, dtype=np.float32)
     if phase.maps is not None:
         out["map"], out["next_map"] = phase.maps[index], phase.maps[index + 1]
+    if pooled_maps is not None:
+        out[pooled_field("map")], out[pooled_field("next_map")] = pooled_maps[index], pooled_maps[index + 1]
     return out
 
 
-def teacher_transitions(phase: Phase, reward: float, scaler: ActionScaler, teacher: int) -> Transitions:
+def teacher_transitions(phase: Phase, reward: float, scaler: ActionScaler, teacher: int,
+                        pooled_maps: np.ndarray | None = None) -> Transitions:
     """A teacher's phase: 0 reward until the last step, which gets R_T and is terminal."""
     steps = phase.steps
-    out = _phase_transitions(phase, np.arange(steps), scaler, teacher, goals=None)
+    out = _phase_transitions(phase, np.arange(steps), scaler, teacher, None, pooled_maps)
     out["reward"] = np.zeros(steps, np.float32)
     out["reward"][-1] = reward
     out["terminated"] = np.zeros(steps, bool)
@@ -66,7 +70,8 @@ def teacher_transitions(phase: Phase, reward: float, scaler: ActionScaler, teach
 
 
 def goal_transitions(phase: Phase, goal: np.ndarray, success_fn: SuccessFn, rewards: RewardTable,
-                     scaler: ActionScaler, teacher: int) -> Transitions:
+                     scaler: ActionScaler, teacher: int,
+                     pooled_maps: np.ndarray | None = None) -> Transitions:
     """``phase`` as an attempt at ``goal``, cut at the first step that reaches it.
 
     The cut makes a relabelled trajectory look like an episode of the student's own: it
@@ -76,7 +81,7 @@ def goal_transitions(phase: Phase, goal: np.ndarray, success_fn: SuccessFn, rewa
     success = np.asarray(success_fn(phase.achieved_goals[1:], goal[None]), dtype=bool)
     steps = int(np.argmax(success)) + 1 if success.any() else phase.steps
     index = np.arange(steps)
-    out = _phase_transitions(phase, index, scaler, teacher, np.repeat(goal[None], steps, axis=0))
+    out = _phase_transitions(phase, index, scaler, teacher, np.repeat(goal[None], steps, axis=0), pooled_maps)
     out["reward"] = rewards.steps(success[:steps])
     out["terminated"] = success[:steps].copy()
     out["truncated"] = np.zeros(steps, bool)
@@ -85,14 +90,15 @@ def goal_transitions(phase: Phase, goal: np.ndarray, success_fn: SuccessFn, rewa
 
 
 def future_hindsight(phase: Phase, success_fn: SuccessFn, rewards: RewardTable, scaler: ActionScaler,
-                     teacher: int, copies: int, rng: np.random.Generator) -> Transitions:
+                     teacher: int, copies: int, rng: np.random.Generator,
+                     pooled_maps: np.ndarray | None = None) -> Transitions:
     """HER "future": each step relabelled ``copies`` times with a goal achieved later on."""
     steps = phase.steps
     index = np.repeat(np.arange(steps), copies)
     future = rng.integers(index + 1, steps + 1)  # an achieved goal after the step, up to the end
     goals = phase.achieved_goals[future]
     success = np.asarray(success_fn(phase.achieved_goals[index + 1], goals), dtype=bool)
-    out = _phase_transitions(phase, index, scaler, teacher, goals)
+    out = _phase_transitions(phase, index, scaler, teacher, goals, pooled_maps)
     out["reward"] = rewards.steps(success)
     out["terminated"] = success
     out["truncated"] = np.zeros(len(index), bool)
@@ -127,9 +133,19 @@ class Agent:
         for network in self.td3.networks().values():
             network.encoder.normalizer.update(inputs)
 
+    def pool_phase_maps(self, phase: Phase) -> np.ndarray | None:
+        """The pooled-map cache of each of ``phase``'s states (None when the encoder does not pool).
+
+        Pooled once per phase and indexed by the transition builders: a student's attempt with
+        4 hindsight copies holds each state's map 10 times (as ``map`` and ``next_map``)."""
+        if self.block == 1 or phase.maps is None:
+            return None
+        return pool_packed(self.spec, self.block, phase.maps)
+
     def with_pooled_maps(self, transitions: Transitions) -> Transitions:
-        """``transitions`` plus the pooled-map cache its buffer keeps (when the encoder pools)."""
-        if self.block == 1 or "map" not in transitions:
+        """``transitions`` plus the pooled-map cache its buffer keeps (when the encoder pools and
+        the transitions were built without it)."""
+        if self.block == 1 or "map" not in transitions or pooled_field("map") in transitions:
             return transitions
         return {**transitions, **{pooled_field(key): pool_packed(self.spec, self.block, transitions[key])
                                   for key in ("map", "next_map")}}

@@ -104,30 +104,33 @@ class MTASPLearner:
     def observe(self, rollout: Rollout) -> None:
         """Store everything ``rollout`` teaches, with every reward derived from it."""
         k = rollout.teacher_index
+        pool = self.agents["student"].pool_phase_maps  # every agent pools alike (one network config)
         if rollout.teacher is not None and k >= 0:
             reward = self.rewards.teacher(rollout.goal_valid, rollout.student_success)
-            self.agents[teacher_name(k)].add(teacher_transitions(rollout.teacher, reward, self.scaler, k))
+            pooled = pool(rollout.teacher)
+            teacher = teacher_transitions(rollout.teacher, reward, self.scaler, k, pooled)
+            self.agents[teacher_name(k)].add(teacher)
             if rollout.goal_valid:
                 # The demonstration: the teacher's own actions from s0 to g, relabelled with g.
-                demo = goal_transitions(rollout.teacher, rollout.goal, self.success_fn, self.rewards,
-                                        self.scaler, k)
-                self.demos.add(self.agents["student"].with_pooled_maps(demo))
+                self.demos.add(goal_transitions(rollout.teacher, rollout.goal, self.success_fn, self.rewards,
+                                                self.scaler, k, pooled))
         for name, phase in (("student", rollout.student), ("intern", rollout.intern)):
             if phase is not None and name in self.agents:
-                self.agents[name].add(self._attempt_transitions(phase, rollout))
+                self.agents[name].add(self._attempt_transitions(phase, rollout, pool(phase)))
         self._count(rollout)
 
-    def _attempt_transitions(self, phase: Phase, rollout: Rollout) -> Transitions:
+    def _attempt_transitions(self, phase: Phase, rollout: Rollout, pooled: np.ndarray | None) -> Transitions:
         """A student's (or intern's) attempt, plus its hindsight relabellings if enabled."""
         b = self.config.buffer
         goal = rollout.goal if phase.desired_goal is None else phase.desired_goal
         args = (self.success_fn, self.rewards, self.scaler, rollout.teacher_index)
-        batches = [goal_transitions(phase, goal, *args)]
+        batches = [goal_transitions(phase, goal, *args, pooled)]
         failed = not bool(self.success_fn(phase.achieved_goals[-1], goal))
         if b.hindsight == "final" and failed:
-            batches.append(goal_transitions(phase, phase.achieved_goals[-1], *args))
+            batches.append(goal_transitions(phase, phase.achieved_goals[-1], *args, pooled))
         elif b.hindsight == "future":
-            batches.append(future_hindsight(phase, *args, copies=b.hindsight_goals, rng=self.rng))
+            batches.append(future_hindsight(phase, *args, copies=b.hindsight_goals, rng=self.rng,
+                                            pooled_maps=pooled))
         return concat(batches)
 
     def _count(self, rollout: Rollout) -> None:

@@ -108,18 +108,24 @@ def test_policy_bytes_round_trip_with_version() -> None:
         Policy(task.spec, "teacher", SMALL).load_bytes(data)
 
 
-def _student_after_one_rollout(task: ToyTask):
-    """A learner's student after observing one rollout of ``task`` (maps pooled 4x4), and the rollout."""
+def _learner_after_one_rollout(task: ToyTask, hindsight: str = "none"):
+    """A learner after observing one rollout of ``task`` (maps pooled 4x4), and the rollout."""
     from mtasp.config import MTASPConfig, load_config
     from mtasp.learning.learner import MTASPLearner
     from mtasp.learning.loop import collect_rollout
 
-    config = load_config(MTASPConfig, None, ["task=toy-map", "network.map_pool=4", "buffer.hindsight=none"])
+    overrides = ["task=toy-map", "network.map_pool=4", f"buffer.hindsight={hindsight}"]
+    config = load_config(MTASPConfig, None, overrides)
     learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
     policies = {name: Policy(task.spec, a.role, config.network) for name, a in learner.agents.items()}
     rollout = collect_rollout(task, policies["teacher/0"], policies["student"], config.curriculum, seed=1,
                               rng=np.random.default_rng(0), explore_sigma=0.5)
     learner.observe(rollout)
+    return learner, rollout
+
+
+def _student_after_one_rollout(task: ToyTask):
+    learner, rollout = _learner_after_one_rollout(task)
     return learner.agents["student"], rollout
 
 
@@ -156,3 +162,30 @@ def test_a_minibatch_reads_both_maps_from_the_pooled_cache(monkeypatch: pytest.M
     batch = student.to_batch(stored)
     assert torch.equal(batch.maps, expected.maps)
     assert torch.equal(batch.next_maps, expected.next_maps)
+
+
+def test_each_phase_is_pooled_once_and_every_buffer_caches_its_own_maps_pooling(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With 4 "future" hindsight copies a state's map is stored 10 times in the student's buffer;
+    the learner pools each phase's states once, and every cached row is that row's map pooled."""
+    from mtasp.learning import agents
+    from mtasp.learning.maps import pool_packed, pooled_field
+
+    pooled_rows: list[int] = []
+
+    def counting(spec, block, packed):
+        pooled_rows.append(len(packed))
+        return pool_packed(spec, block, packed)
+
+    monkeypatch.setattr(agents, "pool_packed", counting)
+    task = ToyTask(with_map=True)
+    learner, rollout = _learner_after_one_rollout(task, hindsight="future")
+    assert pooled_rows == [len(rollout.teacher.maps), len(rollout.student.maps)]
+    buffers = {"student": learner.agents["student"].buffer, "teacher/0": learner.agents["teacher/0"].buffer,
+               "demonstrations": learner.demos}
+    assert len(buffers["student"]) > 4 * rollout.student.steps  # the copies are there
+    for name, buffer in buffers.items():
+        stored = buffer.contents()
+        for key in ("map", "next_map"):
+            expected = pool_packed(task.spec, 4, stored[key])
+            assert np.array_equal(stored[pooled_field(key)], expected), (name, key)
