@@ -163,6 +163,7 @@ def test_a_cell_that_takes_no_slot_frees_it_for_the_next_at_once(tmp_path: Path,
     assert set(grid.elsewhere) == {"held/seed1"}
 
 
+@pytest.mark.slow
 def test_an_offline_cell_runs_from_its_sources_archived_goals_once_work_is_gone(tmp_path: Path) -> None:
     """The source's result keeps its goals (``goals.jsonl.gz``); one collected before that gets them
     on the next run; and an offline cell then runs in a later sitting with no work folder left."""
