@@ -29,7 +29,7 @@ from mtasp.learning.maps import (
     with_goal_channel,
 )
 from mtasp.learning.networks import ActionScaler, is_goal_conditioned, make_networks, map_block
-from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
+from mtasp.learning.replay import MAP_FIELDS, ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn
 from mtasp.learning.td3 import TD3, TensorBatch
 from mtasp.tasks.base import TaskSpec
@@ -39,7 +39,7 @@ from mtasp.trial.rollout import Phase
 def _phase_transitions(phase: Phase, index: np.ndarray, scaler: ActionScaler, teacher: int,
                        goals: np.ndarray | None, pooled_maps: np.ndarray | None) -> Transitions:
     """The fields every transition has, for the steps ``index`` of ``phase``; with ``pooled_maps``
-    (:meth:`Agent.pool_phase_maps` of the phase), the pooled-map cache fields as well."""
+    (:meth:`Agent.pool_phase_maps` of the phase), the pooled maps in place of the full ones."""
     out = {
         "vector": phase.vectors[index],
         "next_vector": phase.vectors[index + 1],
@@ -48,10 +48,10 @@ def _phase_transitions(phase: Phase, index: np.ndarray, scaler: ActionScaler, te
     }
     if goals is not None:
         out["goal"] = np.asarray(goals, dtype=np.float32)
-    if phase.maps is not None:
-        out["map"], out["next_map"] = phase.maps[index], phase.maps[index + 1]
     if pooled_maps is not None:
         out[pooled_field("map")], out[pooled_field("next_map")] = pooled_maps[index], pooled_maps[index + 1]
+    elif phase.maps is not None:
+        out["map"], out["next_map"] = phase.maps[index], phase.maps[index + 1]
     return out
 
 
@@ -128,13 +128,13 @@ class Agent:
         """Store transitions and fold their vector inputs into the input statistics."""
         if len(transitions["reward"]) == 0:
             return
-        self.buffer.add(self.with_pooled_maps(transitions))
+        self.buffer.add(self.stored_form(transitions))
         inputs = self.vector_input(transitions["vector"], transitions.get("goal"))
         for network in self.td3.networks().values():
             network.encoder.normalizer.update(inputs)
 
     def pool_phase_maps(self, phase: Phase) -> np.ndarray | None:
-        """The pooled-map cache of each of ``phase``'s states (None when the encoder does not pool).
+        """The pooled map of each of ``phase``'s states (None when the encoder does not pool).
 
         Pooled once per phase and indexed by the transition builders: a student's attempt with
         4 hindsight copies holds each state's map 10 times (as ``map`` and ``next_map``)."""
@@ -142,13 +142,13 @@ class Agent:
             return None
         return pool_packed(self.spec, self.block, phase.maps)
 
-    def with_pooled_maps(self, transitions: Transitions) -> Transitions:
-        """``transitions`` plus the pooled-map cache its buffer keeps (when the encoder pools and
-        the transitions were built without it)."""
-        if self.block == 1 or "map" not in transitions or pooled_field("map") in transitions:
+    def stored_form(self, transitions: Transitions) -> Transitions:
+        """What a buffer of this agent's keeps of ``transitions``: with a pooling encoder, the pooled
+        maps in place of the full ones (transitions built with :meth:`pool_phase_maps` have them)."""
+        if self.block == 1 or "map" not in transitions:
             return transitions
-        return {**transitions, **{pooled_field(key): pool_packed(self.spec, self.block, transitions[key])
-                                  for key in ("map", "next_map")}}
+        pooled = {pooled_field(k): pool_packed(self.spec, self.block, transitions[k]) for k in MAP_FIELDS}
+        return {**{k: v for k, v in transitions.items() if k not in MAP_FIELDS}, **pooled}
 
     def vector_input(self, vector: np.ndarray, goal: np.ndarray | None) -> torch.Tensor:
         parts = [vector]
@@ -166,7 +166,7 @@ class Agent:
         Reads the pooled cache when there is one; the goal channel is drawn once for all keys
         (a state and its next state share the goal). None for vector tasks.
         """
-        if "map" not in data:
+        if "map" not in data and pooled_field("map") not in data:
             return [None] * len(keys)
         goal = goal if self.goal_conditioned else None
         disks = None if goal is None else pooled_goal_disks(self.spec.require_map_grid(), goal, self.block)

@@ -112,8 +112,9 @@ class MTASPLearner:
             self.agents[teacher_name(k)].add(teacher)
             if rollout.goal_valid:
                 # The demonstration: the teacher's own actions from s0 to g, relabelled with g.
-                self.demos.add(goal_transitions(rollout.teacher, rollout.goal, self.success_fn, self.rewards,
-                                                self.scaler, k, pooled))
+                demo = goal_transitions(rollout.teacher, rollout.goal, self.success_fn, self.rewards,
+                                        self.scaler, k, pooled)
+                self.demos.add(self.agents["student"].stored_form(demo))
         for name, phase in (("student", rollout.student), ("intern", rollout.intern)):
             if phase is not None and name in self.agents:
                 self.agents[name].add(self._attempt_transitions(phase, rollout, pool(phase)))

@@ -20,6 +20,9 @@ Transitions = dict[str, np.ndarray]
 """A batch of transitions: field name -> array with the batch on axis 0."""
 
 
+MAP_FIELDS = ("map", "next_map")  # a transition's full maps (packed channels 0-1) as built from a phase
+
+
 def transition_fields(spec: TaskSpec, with_goal: bool,
                       block: int = 1) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     """The stored fields of one agent's transitions, with their shapes and dtypes.
@@ -28,7 +31,9 @@ def transition_fields(spec: TaskSpec, with_goal: bool,
     relabelled) desired goal of goal-conditioned agents, ``map``/``next_map`` the packed
     car/obstacle channels, ``action`` the action normalised to [-1, 1], ``teacher`` the index
     of the teacher whose goal it was (-1: none), used by the authors' BC form. With a map
-    pooling ``block`` > 1, ``pooled_map``/``next_pooled_map`` cache the pooled maps.
+    pooling ``block`` > 1, ``pooled_map``/``next_pooled_map`` hold the pooled maps in their
+    place: they are all the encoder reads, and the full maps were 2.8 of a driving
+    transition's 2.9 KB (11 GB of buffers for a 300-episode cell).
     """
     obs, act = spec.observation.shape, spec.action.shape
     fields: dict[str, tuple[tuple[int, ...], np.dtype]] = {
@@ -43,11 +48,11 @@ def transition_fields(spec: TaskSpec, with_goal: bool,
     if with_goal:
         fields["goal"] = (spec.goal.shape, np.dtype(np.float32))
     if spec.occupancy_map is not None:
-        fields["map"] = ((packed_size(spec),), np.dtype(np.uint8))
-        fields["next_map"] = ((packed_size(spec),), np.dtype(np.uint8))
-        if block > 1:
-            for key in ("map", "next_map"):
+        for key in MAP_FIELDS:
+            if block > 1:
                 fields[pooled_field(key)] = ((pooled_packed_size(spec, block),), np.dtype(np.uint8))
+            else:
+                fields[key] = ((packed_size(spec),), np.dtype(np.uint8))
     return fields
 
 

@@ -265,9 +265,10 @@ def _load_replay(buffer: ReplayBuffer, final: Path, meta: dict[str, Any]) -> Non
     from mtasp.learning.replay import ring_slots
 
     if "file" in meta:  # format 1: the buffer in one file, as state() laid it out
-        _restore(buffer, final, load_arrays(str(final / meta["file"])), int(meta["next"]), meta)
+        arrays = _kept_fields(buffer, load_arrays(str(final / meta["file"])))
+        _restore(buffer, final, arrays, int(meta["next"]), meta)
         return
-    parts = [load_arrays(str(final / file)) for file in meta["segments"]]
+    parts = [_kept_fields(buffer, load_arrays(str(final / file))) for file in meta["segments"]]
     try:
         arrays = ({key: np.concatenate([part[key] for part in parts]) for key in parts[0]} if parts
                   else buffer.between(buffer.added, buffer.added))  # no transitions: every field, empty
@@ -284,6 +285,14 @@ def _load_replay(buffer: ReplayBuffer, final: Path, meta: dict[str, Any]) -> Non
     except (ValueError, KeyError, IndexError) as error:
         raise CheckpointError(f"{final / 'replay'}: {error}") from None
     _restore(buffer, final, ring, int(meta["next"]), meta)
+
+
+def _kept_fields(buffer: ReplayBuffer, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``arrays`` less the full maps a pooling buffer no longer keeps (a checkpoint from before it
+    kept only the pooled ones: those are in it too); any other mismatch is still an error."""
+    from mtasp.learning.replay import MAP_FIELDS
+
+    return {key: values for key, values in arrays.items() if key in buffer.fields or key not in MAP_FIELDS}
 
 
 def _restore(buffer: ReplayBuffer, final: Path, arrays: dict[str, np.ndarray], position: int,

@@ -130,15 +130,18 @@ def _student_after_one_rollout(task: ToyTask):
 
 
 def test_actor_and_learner_see_the_same_map_input() -> None:
-    """Policy.act's input for an observation == the learner's input for the stored transition,
-    through the pooled-map cache and without it."""
+    """Policy.act's input for an observation == the learner's input for the stored transition
+    (pooled maps) == its input for the same state's full map."""
     from mtasp.learning.policy import observation_inputs
 
     task = ToyTask(with_map=True)
     student, rollout = _student_after_one_rollout(task)
     stored = student.buffer.contents()
+    assert "map" not in stored   # a pooling buffer keeps the pooled maps only
+    assert "pooled_map" in stored
     cached, = student.map_inputs(stored, ("map",), stored["goal"])
-    uncached, = student.map_inputs({"map": stored["map"]}, ("map",), stored["goal"])
+    full = {"map": rollout.student.maps[:len(stored["goal"])]}  # no hindsight: the attempt's states in order
+    uncached, = student.map_inputs(full, ("map",), stored["goal"])
     assert torch.equal(cached, uncached)
     task.restore(rollout.start_state)
     task.set_goal(rollout.goal)
@@ -151,9 +154,11 @@ def test_a_minibatch_reads_both_maps_from_the_pooled_cache(monkeypatch: pytest.M
     (the next map's cache was once looked up under another name and pooled every minibatch)."""
     from mtasp.learning import agents
 
-    student, _ = _student_after_one_rollout(ToyTask(with_map=True))
+    student, rollout = _student_after_one_rollout(ToyTask(with_map=True))
     stored = student.buffer.contents()
-    expected = student.to_batch({k: v for k, v in stored.items() if "pooled" not in k})
+    rows = len(stored["goal"])      # no hindsight: the attempt's states in order
+    full = {"map": rollout.student.maps[:rows], "next_map": rollout.student.maps[1:rows + 1]}
+    expected = student.to_batch({**{k: v for k, v in stored.items() if "pooled" not in k}, **full})
 
     def no_pooling(*_: object) -> None:
         raise AssertionError("a cached map was pooled again")
@@ -164,12 +169,13 @@ def test_a_minibatch_reads_both_maps_from_the_pooled_cache(monkeypatch: pytest.M
     assert torch.equal(batch.next_maps, expected.next_maps)
 
 
-def test_each_phase_is_pooled_once_and_every_buffer_caches_its_own_maps_pooling(
+def test_each_phase_is_pooled_once_and_every_buffer_keeps_its_states_pooled_maps(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """With 4 "future" hindsight copies a state's map is stored 10 times in the student's buffer;
-    the learner pools each phase's states once, and every cached row is that row's map pooled."""
+    """With 4 "future" hindsight copies a state's map is in the student's buffer 10 times; the
+    learner pools each phase's states once. Every buffer keeps the pooled maps of its rows'
+    states, in place of the full ones."""
     from mtasp.learning import agents
-    from mtasp.learning.maps import pool_packed, pooled_field
+    from mtasp.learning.maps import pool_packed
 
     pooled_rows: list[int] = []
 
@@ -181,11 +187,15 @@ def test_each_phase_is_pooled_once_and_every_buffer_caches_its_own_maps_pooling(
     task = ToyTask(with_map=True)
     learner, rollout = _learner_after_one_rollout(task, hindsight="future")
     assert pooled_rows == [len(rollout.teacher.maps), len(rollout.student.maps)]
-    buffers = {"student": learner.agents["student"].buffer, "teacher/0": learner.agents["teacher/0"].buffer,
-               "demonstrations": learner.demos}
-    assert len(buffers["student"]) > 4 * rollout.student.steps  # the copies are there
-    for name, buffer in buffers.items():
+    assert len(learner.agents["student"].buffer) > 4 * rollout.student.steps  # the copies are there
+
+    learner, rollout = _learner_after_one_rollout(task)   # no hindsight: a buffer's rows are states in order
+    for buffer, phase in ((learner.agents["student"].buffer, rollout.student),
+                          (learner.agents["teacher/0"].buffer, rollout.teacher),
+                          (learner.demos, rollout.teacher)):
         stored = buffer.contents()
-        for key in ("map", "next_map"):
-            expected = pool_packed(task.spec, 4, stored[key])
-            assert np.array_equal(stored[pooled_field(key)], expected), (name, key)
+        assert not {"map", "next_map"} & set(stored)
+        states = pool_packed(task.spec, 4, phase.maps)
+        rows = len(stored["pooled_map"])
+        assert np.array_equal(stored["pooled_map"], states[:rows])
+        assert np.array_equal(stored["next_pooled_map"], states[1:rows + 1])

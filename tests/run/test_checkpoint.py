@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from safetensors.numpy import load_file
 
 from mtasp.commands.train import write_run_files
 from mtasp.config.run import load_run_config
@@ -141,6 +142,34 @@ def test_a_checkpoint_written_before_replay_segments_still_resumes_exactly(tmp_p
     assert restored.update() == original.update()
     save_checkpoint(tmp_path, restored, TrainerState(episode=3), buffer_tail=1000)  # now in segments
     assert (tmp_path / "checkpoint" / STUDENT_SEGMENT).is_file()
+
+
+def test_a_checkpoint_from_buffers_that_kept_full_maps_loads_into_pooled_only_ones(tmp_path: Path):
+    """A pooling encoder's buffers once kept the full maps beside the pooled ones; a checkpoint of
+    then resumes into today's buffers, which keep the pooled maps only: every kept field is back."""
+    from mtasp.config import MTASPConfig, load_config
+    from mtasp.learning.maps import packed_size
+    from tests.learning.toy import ToyTask
+
+    task = ToyTask(with_map=True)
+    config = load_config(MTASPConfig, None, ["task=toy-map", "network.map_pool=4", "td3.batch_size=8"])
+    then = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    buffers = [agent.buffer for agent in then.agents.values()] + [then.demos]
+    for buffer in buffers:   # the old layout: the full maps too
+        for key in ("map", "next_map"):
+            buffer._data[key] = np.zeros((buffer.capacity, packed_size(task.spec)), np.uint8)
+    _add_random_transitions(then, 40, np.random.default_rng(3))
+    save_checkpoint(tmp_path, then, TrainerState(episode=1), buffer_tail=1000)
+    segment = tmp_path / "checkpoint" / STUDENT_SEGMENT
+    assert {"map", "next_map", "pooled_map"} <= set(load_file(str(segment)))   # saved the old way
+
+    now = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    assert load_checkpoint(tmp_path, now) == TrainerState(episode=1)
+    for old, new in zip(buffers, [agent.buffer for agent in now.agents.values()] + [now.demos], strict=True):
+        kept = new.contents()
+        assert set(kept) == set(old.fields) - {"map", "next_map"}
+        for key, values in kept.items():
+            np.testing.assert_array_equal(values, old.contents()[key])
 
 
 # ---------------------------------------------------------------------- bad input, by mtasp train --resume
