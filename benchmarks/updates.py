@@ -85,7 +85,7 @@ def measure(task: str, agent: str, batch: int, overrides: list[str], threads: in
     target.add(synthetic_transitions(spec, 4096, rng, target.goal_conditioned))
     if agent == "student":
         demos = synthetic_transitions(spec, 4096, rng, True)
-        learner.demos.add(learner.agents["student"].with_pooled_maps(demos))
+        learner.demos.add(learner.agents["student"].stored_form(demos))
     bc = config.curriculum.bc_weight if agent == "student" else 0.0
     for _ in range(5):  # warm-up: allocator, first-call overheads
         target.td3.update(learner.minibatch(target), bc)
