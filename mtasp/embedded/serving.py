@@ -7,6 +7,7 @@ import contextlib
 import os
 import signal
 from collections.abc import Awaitable, Callable, Iterable, Mapping
+from typing import NoReturn
 
 import grpc
 
@@ -51,6 +52,24 @@ def add_port(server: grpc.aio.Server, port: int, host: str | None = None, option
     if bound == 0:
         raise OSError(port_taken(address, option))
     return bound
+
+
+REFUSAL_DRAIN_S = 2.0  # how long a refused client stream's first message is waited for
+
+
+async def refuse_stream(context: grpc.aio.ServicerContext, first_message: Callable[[], Awaitable[object]],
+                        code: grpc.StatusCode, details: str) -> NoReturn:
+    """Refuse a client-streaming call, but only once its first message (or half-close) is in.
+
+    A grpc.aio client whose first write is still in flight when the status arrives reports
+    INTERNAL "Internal error from Core" in place of that status, so a refusal sent before the
+    write lands hides its reason. ``first_message`` reads one message (``context.read`` or the
+    request iterator's ``__anext__``); it is waited for at most :data:`REFUSAL_DRAIN_S`.
+    """
+    with contextlib.suppress(TimeoutError, StopAsyncIteration, grpc.aio.AioRpcError):
+        await asyncio.wait_for(first_message(), REFUSAL_DRAIN_S)
+    await context.abort(code, details)
+    raise AssertionError("grpc.aio's abort returned")  # it raises; this tells type checkers so
 
 
 def port_taken(address: str, option: str) -> str:

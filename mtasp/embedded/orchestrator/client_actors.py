@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from collections.abc import AsyncIterator
 
 import grpc
@@ -12,13 +11,17 @@ from cogment.api import common_pb2, orchestrator_pb2_grpc
 from mtasp.embedded.orchestrator.lifecycle import metadata_values
 from mtasp.embedded.orchestrator.server import Orchestrator, status_reply, version_info
 from mtasp.embedded.orchestrator.trial import Trial
+from mtasp.embedded.serving import refuse_stream
 
 JOIN_TIMEOUT_S = 30.0  # the SDK gives up on its own join after 30 s too
-REFUSAL_DRAIN_S = 2.0  # how long a refused caller's first message is waited for
+
+
+def _failure(error: Exception) -> str:
+    return f"ClientActorSP::RunTrial failure: [{error}]"
 
 
 async def _refuse(context: grpc.aio.ServicerContext, error: Exception) -> None:
-    await context.abort(grpc.StatusCode.UNKNOWN, f"ClientActorSP::RunTrial failure: [{error}]")
+    await context.abort(grpc.StatusCode.UNKNOWN, _failure(error))
 
 
 class ClientActorServicer(orchestrator_pb2_grpc.ClientActorSPServicer):
@@ -30,8 +33,7 @@ class ClientActorServicer(orchestrator_pb2_grpc.ClientActorSPServicer):
         try:
             trial = self._trial_to_join(context)
         except ValueError as error:
-            await self._take_first_message(context)
-            await _refuse(context, error)
+            await refuse_stream(context, context.read, grpc.StatusCode.UNKNOWN, _failure(error))
         try:
             init = await asyncio.wait_for(self._read_init(context), JOIN_TIMEOUT_S)
             if init is None:
@@ -49,16 +51,6 @@ class ClientActorServicer(orchestrator_pb2_grpc.ClientActorSPServicer):
         if trial is None:
             raise ValueError("Unknown trial for actor to join")
         return trial
-
-    @staticmethod
-    async def _take_first_message(context: grpc.aio.ServicerContext) -> None:
-        """Wait for the caller's first message (its init, or its half-close) before refusing it.
-
-        A grpc.aio client whose write is still in flight when the status arrives reports INTERNAL
-        "Internal error from Core" in place of that status; the SDK writes its init first, so
-        refusing before that write lands would hide the reason from the actor."""
-        with contextlib.suppress(TimeoutError, grpc.aio.AioRpcError):
-            await asyncio.wait_for(context.read(), REFUSAL_DRAIN_S)
 
     @staticmethod
     async def _read_init(context: grpc.aio.ServicerContext) -> common_pb2.ActorInitialOutput | None:

@@ -24,7 +24,14 @@ from cogment.api import (
 )
 
 from mtasp.embedded.directory.client import DirectoryError, Registration, RegistrationOptions
-from mtasp.embedded.serving import SERVER_OPTIONS, add_health, add_port, bind_host, serve_until_signal
+from mtasp.embedded.serving import (
+    SERVER_OPTIONS,
+    add_health,
+    add_port,
+    bind_host,
+    refuse_stream,
+    serve_until_signal,
+)
 from mtasp.embedded.trial_datastore.samples import filter_sample, stored_sample
 from mtasp.embedded.trial_datastore.store import (
     DEFAULT_MAX_SAMPLES_SIZE,
@@ -49,6 +56,9 @@ class DatastoreOptions:
     grpc_reflection: bool = False
     memory_storage_max_samples_size: int = DEFAULT_MAX_SAMPLES_SIZE
     file_storage: str = ""  # empty: the memory store
+
+
+NO_TRIAL_ID_TO_ADD = "Missing expected 'trial-id' header metadata defining the id of the trial to add"
 
 
 def _trial_id(context: grpc.aio.ServicerContext) -> str | None:
@@ -159,10 +169,7 @@ class TrialDatastoreServicer(trial_datastore_pb2_grpc.TrialDatastoreSPServicer):
                        context: grpc.aio.ServicerContext) -> trial_datastore_pb2.AddTrialReply:
         trial_id = _trial_id(context)
         if trial_id is None:
-            await context.abort(
-                grpc.StatusCode.INVALID_ARGUMENT,
-                "Missing expected 'trial-id' header metadata defining the id of the trial to add",
-            )
+            await context.abort(grpc.StatusCode.INVALID_ARGUMENT, NO_TRIAL_ID_TO_ADD)
         self.store.add_trial(trial_id, request.user_id, request.trial_params)
         return trial_datastore_pb2.AddTrialReply()
 
@@ -170,10 +177,8 @@ class TrialDatastoreServicer(trial_datastore_pb2_grpc.TrialDatastoreSPServicer):
                         context: grpc.aio.ServicerContext) -> trial_datastore_pb2.AddSamplesReply:
         trial_id = _trial_id(context)
         if trial_id is None:
-            await context.abort(
-                grpc.StatusCode.INVALID_ARGUMENT,
-                "Missing expected 'trial-id' header metadata defining the id of the trial to add",
-            )
+            await refuse_stream(context, request_iterator.__anext__, grpc.StatusCode.INVALID_ARGUMENT,
+                                NO_TRIAL_ID_TO_ADD)
         chunk: list[trial_datastore_pb2.StoredTrialSample] = []
         async for request in request_iterator:
             if request.trial_sample.trial_id not in ("", trial_id):
@@ -226,10 +231,8 @@ class DatalogServicer(datalog_pb2_grpc.DatalogSPServicer):
     ) -> AsyncIterator[datalog_pb2.RunTrialDatalogOutput]:
         trial_id = _trial_id(context)
         if trial_id is None:
-            await context.abort(
-                grpc.StatusCode.INVALID_ARGUMENT,
-                'DatalogServer.RunTrialDatalog: missing required header "trial-id"',
-            )
+            await refuse_stream(context, request_iterator.__anext__, grpc.StatusCode.INVALID_ARGUMENT,
+                                'DatalogServer.RunTrialDatalog: missing required header "trial-id"')
         params = None
         async for request in request_iterator:
             if params is None:

@@ -9,14 +9,17 @@ imports, lists and deletes with the official command line and file format.
 from __future__ import annotations
 
 import asyncio
+import collections
 import subprocess
 from pathlib import Path
 
 import cogment
+import grpc
 import pytest
-from cogment.api import datalog_pb2, trial_datastore_pb2
+from cogment.api import datalog_pb2, datalog_pb2_grpc, trial_datastore_pb2, trial_datastore_pb2_grpc
 
 from mtasp.embedded.trial_datastore.samples import stored_sample
+from mtasp.embedded.trial_datastore.server import NO_TRIAL_ID_TO_ADD
 from mtasp.embedded.trial_datastore.store import FILE_MAGIC, RecordFile, TrialStore
 from mtasp.spec import cog_settings, pb
 from tests.embedded.orchestrator.support import (
@@ -31,6 +34,7 @@ from tests.embedded.orchestrator.support import (
 from tests.helpers.services import REPO, VENV_BIN, ServiceProcess, free_port, port_open
 
 CLIENT_TIMEOUT_S = 60
+REFUSED_CALLS = 100
 
 
 class Datastore:
@@ -177,6 +181,43 @@ def test_delete_trials_through_the_sdk_and_the_command_line(stack):
     assert done.returncode == 0, done.stderr
     assert done.stdout == "1 trials no longer stored\n"
     assert datastore.sdk(lambda store: store.get_trials(properties={"kind": "doomed"})) == []
+
+
+def test_a_stream_without_a_trial_id_is_refused_with_its_reason_every_time(stack):
+    """The refusal waits for the client's first message: sent before it, a grpc.aio client whose
+    write is still in flight reads INTERNAL "Internal error from Core" instead (about 1 call in 20
+    did, before the fix), so 100 calls in a row all see the reason."""
+    datastore = stack[0]
+
+    async def refusals() -> list[tuple[grpc.StatusCode, str]]:
+        seen = []
+        async with grpc.aio.insecure_channel(f"127.0.0.1:{datastore.port}") as channel:
+            samples = trial_datastore_pb2_grpc.TrialDatastoreSPStub(channel)
+            datalog = datalog_pb2_grpc.DatalogSPStub(channel)
+            for _ in range(REFUSED_CALLS):
+                add = samples.AddSample()  # stream -> reply: its answer is the call itself
+                seen.append(await _refusal(add, trial_datastore_pb2.AddSampleRequest(), lambda c=add: c))
+                log = datalog.RunTrialDatalog()  # stream <-> stream: its answer is the first reply
+                seen.append(await _refusal(log, datalog_pb2.RunTrialDatalogInput(), log.read))
+        return seen
+
+    seen = asyncio.run_coroutine_threadsafe(refusals(), _test_loop()).result(CLIENT_TIMEOUT_S)
+    no_id = grpc.StatusCode.INVALID_ARGUMENT
+    assert collections.Counter(seen) == {
+        (no_id, NO_TRIAL_ID_TO_ADD): REFUSED_CALLS,
+        (no_id, 'DatalogServer.RunTrialDatalog: missing required header "trial-id"'): REFUSED_CALLS,
+    }
+
+
+async def _refusal(call, message, answer) -> tuple[grpc.StatusCode, str]:
+    """The status of a stream that sends ``message``, half-closes and awaits ``answer()``: a refusal."""
+    try:
+        await call.write(message)
+        await call.done_writing()
+        await answer()
+    except grpc.aio.AioRpcError as error:
+        return error.code(), error.details()
+    raise AssertionError("the call was not refused")
 
 
 def test_export_import_round_trip_and_list_trials(stack, tmp_path):
