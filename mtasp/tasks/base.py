@@ -267,8 +267,8 @@ class GoalTask(abc.ABC):
 def check_action(action: np.ndarray, spec: ArraySpec) -> np.ndarray:
     """Validate an action and clip it into bounds (documented behaviour for every task)."""
     action = _checked("action", action, spec, np.float64, InvalidActionError)
-    if spec.low is not None:
-        action = np.clip(action, spec.low, spec.high)
+    if spec.low is not None:  # np.clip's result, for finite values, without its wrapper's cost per step
+        action = np.minimum(np.maximum(action, spec.low), spec.high)
     return action.astype(spec.dtype)
 
 
@@ -283,6 +283,6 @@ def _checked(what: str, value: np.ndarray, spec: ArraySpec, dtype: type,
     value = np.asarray(value, dtype=dtype)
     if value.shape != spec.shape:
         raise error(f"{what} has shape {value.shape}, expected {spec.shape}")
-    if not np.all(np.isfinite(value)):
+    if not np.isfinite(value).all():
         raise error(f"{what} contains NaN or inf: {value.tolist()}")
     return value

@@ -10,7 +10,7 @@ import pytest
 
 from mtasp.tasks import InvalidActionError, StartState, make_task
 from mtasp.tasks.driving import Layout
-from mtasp.tasks.driving.geometry import points_in_boxes
+from mtasp.tasks.driving.geometry import points_in_boxes, rasterize_boxes
 
 NAMES = ("driving-block", "driving-racetrack")
 
@@ -128,6 +128,22 @@ def test_map_agrees_with_geometry(task) -> None:
     near_box = points_in_boxes(centres, obstacles).any(-1)
     assert maps[1][free & ~near_box].mean() < 0.35  # drivable space is mostly clear
     assert not maps[2].any()  # no goal set: empty goal channel
+
+
+def test_the_lean_observation_is_the_reference_one_bit_for_bit(task) -> None:
+    """``observe`` draws the car with :func:`rasterize_box` from plain floats and clips the vector
+    without ``np.clip``; along a rollout into walls it equals the plain forms exactly."""
+    task.reset(seed=7)
+    task.set_goal(np.array([2.0, -3.0], np.float32))
+    bounds = task.spec.observation
+    for action in random_actions(3, 150):
+        observation = task.step(action)
+        x, y, yaw, forward, lateral, yaw_rate, steer = task.car.state()
+        raw = np.array([x, y, math.sin(yaw), math.cos(yaw), forward, lateral, yaw_rate, steer], np.float32)
+        assert observation.vector.tobytes() == np.clip(raw, bounds.low, bounds.high).tobytes()
+        car = rasterize_boxes(task.spec.map_grid, task.footprint())
+        np.testing.assert_array_equal(observation.occupancy_map[0], car)
+    assert task.car.state()[3] != 0.0  # the car moved
 
 
 # Poses chosen so that no footprint edge falls on a cell boundary (0.32 m cells from -12 m).

@@ -8,6 +8,7 @@ and the physics cannot disagree.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -77,29 +78,47 @@ def rasterize_boxes(grid: MapGrid, boxes: np.ndarray, out: np.ndarray | None = N
     """Mark every cell of ``grid`` whose square overlaps a box (conservative rasterisation).
 
     Conservative so that thin walls and small bodies never vanish from the map, and the car
-    always occupies at least one cell. Each box is tested only over its bounding window, which
-    keeps the per-step cost of drawing the car to a few microseconds of numpy work.
+    always occupies at least one cell.
+    """
+    out = np.zeros(grid.size, dtype=np.uint8) if out is None else out
+    for cx, cy, hx, hy, yaw in as_boxes(boxes).tolist():
+        rasterize_box(grid, out, cx, cy, hx, hy, yaw)
+    return out
+
+
+@functools.cache
+def _cell_steps(grid: MapGrid) -> tuple[np.ndarray, np.ndarray]:
+    """``k * cell width`` for every column k and ``k * cell height`` for every row: the same
+    products ``np.arange(k0, k1) * cell`` gives, computed once per grid."""
+    rows, cols = grid.size
+    return (np.arange(cols) * ((grid.high[0] - grid.low[0]) / cols),
+            np.arange(rows) * ((grid.high[1] - grid.low[1]) / rows))
+
+
+def rasterize_box(grid: MapGrid, out: np.ndarray, cx: float, cy: float, hx: float, hy: float,
+                  yaw: float) -> None:
+    """:func:`rasterize_boxes` of one box given as plain floats, into ``out``.
+
+    The box is tested only over its bounding window, in plain floats and ``math`` where it
+    can be: drawing the car is done every step, so this is a few microseconds of numpy.
     """
     rows, cols = grid.size
-    out = np.zeros((rows, cols), dtype=np.uint8) if out is None else out
     cell_w = (grid.high[0] - grid.low[0]) / cols
     cell_h = (grid.high[1] - grid.low[1]) / rows
     half_w, half_h = cell_w / 2, cell_h / 2
-    # Scalars in plain floats and math: per box this is called every step for the car.
-    for cx, cy, hx, hy, yaw in as_boxes(boxes).tolist():
-        c, s = math.cos(yaw), math.sin(yaw)
-        ac, as_ = abs(c), abs(s)
-        ex, ey = hx * ac + hy * as_, hx * as_ + hy * ac  # half extents of the bounding box
-        c0 = max(math.floor((cx - ex - grid.low[0]) / cell_w), 0)
-        c1 = min(math.floor((cx + ex - grid.low[0]) / cell_w) + 1, cols)
-        r0 = max(math.floor((grid.high[1] - (cy + ey)) / cell_h), 0)
-        r1 = min(math.floor((grid.high[1] - (cy - ey)) / cell_h) + 1, rows)
-        if c0 >= c1 or r0 >= r1:
-            continue
-        dx = (grid.low[0] - cx + half_w) + np.arange(c0, c1)[None, :] * cell_w
-        dy = (grid.high[1] - cy - half_h) - np.arange(r0, r1)[:, None] * cell_h
-        hit = ((np.abs(dx) < half_w + ex) & (np.abs(dy) < half_h + ey)
-               & (np.abs(c * dx + s * dy) < hx + half_w * ac + half_h * as_)
-               & (np.abs(c * dy - s * dx) < hy + half_w * as_ + half_h * ac))
-        out[r0:r1, c0:c1] |= hit
-    return out
+    c, s = math.cos(yaw), math.sin(yaw)
+    ac, as_ = abs(c), abs(s)
+    ex, ey = hx * ac + hy * as_, hx * as_ + hy * ac  # half extents of the bounding box
+    c0 = max(math.floor((cx - ex - grid.low[0]) / cell_w), 0)
+    c1 = min(math.floor((cx + ex - grid.low[0]) / cell_w) + 1, cols)
+    r0 = max(math.floor((grid.high[1] - (cy + ey)) / cell_h), 0)
+    r1 = min(math.floor((grid.high[1] - (cy - ey)) / cell_h) + 1, rows)
+    if c0 >= c1 or r0 >= r1:
+        return
+    col_steps, row_steps = _cell_steps(grid)
+    dx = (grid.low[0] - cx + half_w) + col_steps[None, c0:c1]
+    dy = (grid.high[1] - cy - half_h) - row_steps[r0:r1, None]
+    hit = ((np.abs(dx) < half_w + ex) & (np.abs(dy) < half_h + ey)
+           & (np.abs(c * dx + s * dy) < hx + half_w * ac + half_h * as_)
+           & (np.abs(c * dy - s * dx) < hy + half_w * as_ + half_h * ac))
+    out[r0:r1, c0:c1] |= hit

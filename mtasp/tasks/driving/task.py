@@ -42,7 +42,7 @@ from mtasp.tasks.base import (
 from mtasp.tasks.driving.arena import Arena, Layout
 from mtasp.tasks.driving.car import CarParams
 from mtasp.tasks.driving.car_body import Car
-from mtasp.tasks.driving.geometry import rasterize_boxes
+from mtasp.tasks.driving.geometry import rasterize_box, rasterize_boxes
 from mtasp.tasks.driving.spec import MAP_CHANNELS, DrivingConfig, driving_spec
 
 WALL_HEIGHT = 0.5
@@ -208,13 +208,15 @@ class DrivingTask(GoalTask):
 
     def observe(self) -> TaskObservation:
         layout = self._require_layout()
-        x, y, yaw, forward, lateral, yaw_rate, steer = self._state
+        x, y, yaw, forward, lateral, yaw_rate, steer = self._state.tolist()  # plain floats are faster
         vector = np.array([x, y, math.sin(yaw), math.cos(yaw), forward, lateral, yaw_rate, steer],
                           dtype=np.float32)
-        np.clip(vector, self.spec.observation.low, self.spec.observation.high, out=vector)
+        bounds = self.spec.observation
+        np.minimum(np.maximum(vector, bounds.low, out=vector), bounds.high, out=vector)  # np.clip, faster
         maps = np.empty((len(MAP_CHANNELS), *self._grid.size), dtype=np.uint8)
         maps[0] = 0
-        rasterize_boxes(self._grid, self.footprint(), maps[0])
+        half_l, half_w = self.car_params.half_extents()
+        rasterize_box(self._grid, maps[0], x, y, half_l, half_w, yaw)  # the car: self.footprint()
         maps[1] = layout.obstacle_channel
         maps[2] = self._goal_channel
         return TaskObservation(vector=vector, achieved_goal=vector[:2].copy(),
@@ -238,7 +240,8 @@ class DrivingTask(GoalTask):
         desired = np.asarray(desired_goal, dtype=np.float64)
         if achieved.shape[-1:] != (2,) or desired.shape[-1:] != (2,):
             raise ValueError(f"goals must be [..., 2], got {achieved.shape} and {desired.shape}")
-        return np.linalg.norm(achieved - desired, axis=-1) <= self.config.success_radius
+        gap = achieved - desired  # the Euclidean norm as np.linalg.norm computes it, without its checks
+        return np.sqrt(np.add.reduce(gap * gap, axis=-1)) <= self.config.success_radius
 
     def render(self, size: int = 300) -> np.ndarray:
         from mtasp.tasks.driving.render import render_top_down
