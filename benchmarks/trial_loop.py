@@ -31,6 +31,11 @@ from common import write_json  # noqa: E402
 from mtasp.spec import cog_settings, pb  # noqa: E402
 from tests.helpers.services import ServiceProcess, free_port, port_open, python_script  # noqa: E402
 
+# Issue 11's targets: a tick through the orchestrator costs at most 2x a direct stream's (two hops
+# against one), and the orchestrator spends at most 0.2 ms of CPU per tick with 8 concurrent trials.
+COST_TARGET = 2.0
+CPU_TARGET_MS = 0.2
+
 
 async def _bench_environment(session):
     session.start([("*", pb.Observation(step=0))])
@@ -192,15 +197,17 @@ def main() -> int:
     print(f"(1) through the orchestrator, 1 trial : {figures['orchestrator_ticks_per_s']:8.0f} ticks/s")
     print(f"(2) direct bidi stream, no orchestrator: {figures['direct_stream_ticks_per_s']:8.0f} ticks/s")
     print(f"    cost per tick, (1) vs (2)          : {figures['orchestrator_cost_per_tick_vs_direct']:8.2f}x "
-          f"(target <= 1.5x)")
+          f"(target <= {COST_TARGET}x)")
     key = f"concurrent_{args.trials}"
     print(f"(3) {args.trials} concurrent trials, aggregate    : {figures[key + '_ticks_per_s']:8.0f} ticks/s "
-          f"= {figures[key + '_speedup_vs_one']:.2f}x one trial (target >= 2x)")
+          f"= {figures[key + '_speedup_vs_one']:.2f}x one trial")
     print("    CPU ms per tick (one trial / concurrent): " + ", ".join(
         f"{name} {figures[f'cpu_ms_per_tick_{name}_one_trial']:.2f} / "
         f"{figures[f'cpu_ms_per_tick_{name}_concurrent']:.2f}"
         for name in ("orchestrator", "env_and_actor_app"))
         + f"; {figures['cpu_count']} CPUs, load average {figures['load_average_1min']:.1f}")
+    print(f"    orchestrator CPU per tick, {args.trials} concurrent trials: "
+          f"{figures['cpu_ms_per_tick_orchestrator_concurrent']:.2f} ms (target <= {CPU_TARGET_MS} ms)")
     write_json(args.json, figures)
     return 0
 
