@@ -268,7 +268,9 @@ def check_action(action: np.ndarray, spec: ArraySpec) -> np.ndarray:
     """Validate an action and clip it into bounds (documented behaviour for every task)."""
     action = _checked("action", action, spec, np.float64, InvalidActionError)
     if spec.low is not None:  # np.clip's result, for finite values, without its wrapper's cost per step
-        action = np.minimum(np.maximum(action, spec.low), spec.high)
+        action = np.maximum(action, spec.low)
+        if spec.high is not None:
+            action = np.minimum(action, spec.high)
     return action.astype(spec.dtype)
 
 

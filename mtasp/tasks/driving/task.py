@@ -77,6 +77,10 @@ class DrivingTask(GoalTask):
         config, car = config or DrivingConfig(), car or CarParams()
         self.arena, self.config, self.car_params = arena, config, car
         self.spec = driving_spec(name, arena, config, car)
+        low, high = self.spec.observation.low, self.spec.observation.high
+        if low is None or high is None:
+            raise ValueError(f"task '{name}': the driving observation must be bounded")
+        self._vector_bounds = (low, high)
         self._grid = self.spec.require_map_grid()  # a driving task always has its map
         self.coverage_grid = CoverageGrid(low=np.full(2, -arena.interior), high=np.full(2, arena.interior),
                                           bins=(config.coverage_bins, config.coverage_bins))
@@ -211,8 +215,8 @@ class DrivingTask(GoalTask):
         x, y, yaw, forward, lateral, yaw_rate, steer = self._state.tolist()  # plain floats are faster
         vector = np.array([x, y, math.sin(yaw), math.cos(yaw), forward, lateral, yaw_rate, steer],
                           dtype=np.float32)
-        bounds = self.spec.observation
-        np.minimum(np.maximum(vector, bounds.low, out=vector), bounds.high, out=vector)  # np.clip, faster
+        low, high = self._vector_bounds
+        np.minimum(np.maximum(vector, low, out=vector), high, out=vector)  # np.clip's result, faster
         maps = np.empty((len(MAP_CHANNELS), *self._grid.size), dtype=np.uint8)
         maps[0] = 0
         half_l, half_w = self.car_params.half_extents()
