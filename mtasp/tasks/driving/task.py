@@ -219,8 +219,7 @@ class DrivingTask(GoalTask):
         np.minimum(np.maximum(vector, low, out=vector), high, out=vector)  # np.clip's result, faster
         maps = np.empty((len(MAP_CHANNELS), *self._grid.size), dtype=np.uint8)
         maps[0] = 0
-        half_l, half_w = self.car_params.half_extents()
-        rasterize_box(self._grid, maps[0], x, y, half_l, half_w, yaw)  # the car: self.footprint()
+        rasterize_box(self._grid, maps[0], *self._car_box())  # the car, as rasterize_boxes(footprint())
         maps[1] = layout.obstacle_channel
         maps[2] = self._goal_channel
         return TaskObservation(vector=vector, achieved_goal=vector[:2].copy(),
@@ -258,9 +257,13 @@ class DrivingTask(GoalTask):
     # -- geometry of the current state ---------------------------------------------------------
     def footprint(self) -> np.ndarray:
         """The car's oriented rectangle, ``float64[1, 5]``."""
+        return np.array([self._car_box()])
+
+    def _car_box(self) -> tuple[float, float, float, float, float]:
+        """The car's rectangle (cx, cy, half length, half width, yaw) in plain floats."""
         half_l, half_w = self.car_params.half_extents()
-        x, y, yaw = self._state[:3]
-        return np.array([[x, y, half_l, half_w, yaw]])
+        x, y, yaw = self._state[:3].tolist()
+        return x, y, half_l, half_w, yaw
 
     def obstacle_boxes(self) -> np.ndarray:
         """The current layout's movable obstacles, ``float64[n, 5]`` (walls: ``arena.static_boxes``)."""
