@@ -157,6 +157,7 @@ class InternLearner:
         self.policy = self._policy()
         c = run.config.curriculum
         self.attempts_per_update = c.n_teachers * c.goals_per_teacher
+        self.checkpoint = run.out_dir / CHECKPOINT_DIR
         self._since_update: list[bool] = []
         self._task: GoalTask | None = None
 
@@ -175,7 +176,11 @@ class InternLearner:
         return policy
 
     def _observe(self, rollout: Rollout) -> dict[str, float] | None:
-        """Store one attempt; after ``N * m`` of them, one episode's worth of updates."""
+        """Store one attempt; after ``N * m`` of them, one episode's worth of updates, then saved.
+
+        The save is part of the same job on the learner's one thread: no later attempt's
+        stats can report this round's updates before its weights are on disk.
+        """
         self.learner.observe(rollout)
         self._since_update.append(rollout.intern_success)
         if len(self._since_update) < self.attempts_per_update:
@@ -183,6 +188,7 @@ class InternLearner:
         successes, self._since_update = self._since_update, []
         losses = self.learner.update()
         self.policy = self._policy()  # swapped whole: trials in flight pick it up at their next step
+        self._save(self.checkpoint)  # a kill -9 loses one round at most
         return {"intern_success": float(np.mean(successes)), "attempts": len(successes), **losses}
 
     async def act(self, observation: TaskObservation, sigma: float,
@@ -234,8 +240,8 @@ class LiveIntern:
         self.stats = InternStats(run_id=run.run_id)
         self.learner = InternLearner(run)
         self.metrics = MetricsLog(run.out_dir, tensorboard=False)
-        if self.learner.resume(run.out_dir / CHECKPOINT_DIR):  # an intern attached before: go on from it
-            log.info("resumed from %s (intern version %d)", run.out_dir / CHECKPOINT_DIR,
+        if self.learner.resume(self.learner.checkpoint):  # an intern attached before: go on from it
+            log.info("resumed from %s (intern version %d)", self.learner.checkpoint,
                      self.learner.policy.version)
             for table in ("metrics", "eval"):
                 self.metrics.rows[table] = [dict(row) for row in read_table(run.out_dir, table)]
@@ -290,7 +296,7 @@ class LiveIntern:
         """Score the run's last evaluation round if not done yet; save weights, stats, plot."""
         try:
             await self._evaluate_new_rows()
-            await self.learner.save(self.run.out_dir / CHECKPOINT_DIR)
+            await self.learner.save(self.learner.checkpoint)
             self._write_stats()
             if self.metrics.rows["eval"]:
                 await self.learner.thread(plot_run, self.run.out_dir)
@@ -374,7 +380,6 @@ class LiveIntern:
             self.metrics.add("metrics", {"episode": self._update_rounds, **result,
                                          "transitions": self.stats.transitions,
                                          "wall_s": time.perf_counter() - self._started})
-            await self.learner.save(self.run.out_dir / CHECKPOINT_DIR)  # a kill -9 loses one round at most
         self._write_stats()
 
     # ------------------------------------------------------------------ evaluation and files

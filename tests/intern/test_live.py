@@ -1,15 +1,20 @@
-"""The live intern without a run: its checkpoint survives a crash in mid-swap, its lease is off the loop."""
+"""The live intern without a run: its checkpoint survives a crash in mid-swap, its stats never
+run ahead of it, its lease is off the loop."""
 
 from __future__ import annotations
 
 import asyncio
 import os
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from mtasp.config.run import load_run_config
 from mtasp.intern.live import CHECKPOINT_DIR, InternLearner, InternRun
+from mtasp.tasks.base import StartState
+from mtasp.trial.rollout import Phase, Rollout
 
 
 def intern(run_dir: Path) -> InternLearner:
@@ -66,3 +71,53 @@ def test_the_lease_is_written_and_released_off_the_event_loop(tmp_path, monkeypa
     asyncio.run(asyncio.wait_for(main(), 10))
     assert len(writers) == 2
     assert threading.main_thread() not in writers
+
+
+def _attempt(spec, episode: int, rng: np.random.Generator) -> SimpleNamespace:
+    """A recorder whose trial held one 5-step intern attempt (what ``LiveIntern._learn`` reads)."""
+    steps = 5
+    shape = lambda array, *lead: (*lead, *array.shape)
+    goal = rng.uniform(-1, 1, shape(spec.goal)).astype(np.float32)
+    phase = Phase(vectors=rng.uniform(-1, 1, shape(spec.observation, steps + 1)).astype(np.float32),
+                  achieved_goals=rng.uniform(-1, 1, shape(spec.goal, steps + 1)).astype(np.float32),
+                  actions=rng.uniform(-1, 1, shape(spec.action, steps)).astype(np.float32),
+                  desired_goal=goal, truncated=True)
+    rollout = Rollout(episode=episode, teacher_index=0, start_state=StartState(spec.name, b""), goal=goal,
+                      goal_valid=True, intern=phase)
+    return SimpleNamespace(finish=lambda: SimpleNamespace(rollout=rollout))
+
+
+def test_the_stats_never_count_an_update_round_whose_weights_are_not_saved(tmp_path, monkeypatch):
+    # Two trials that end together: the one that completes a round of N * m attempts, and the next.
+    # The second one's stats must not report the round before the first one has saved it, or an
+    # intern killed in between leaves no checkpoint for the next one to resume from.
+    import mtasp.intern.live as live
+
+    attached = live.LiveIntern(InternRun(tmp_path, load_run_config("fetch-reach-quick"), "r1", "", ""))
+    attached.run.out_dir.mkdir()  # as run_until_done does
+    claimed: list[tuple[int, bool]] = []
+    write_stats = attached._write_stats
+
+    def checked_write_stats():
+        saved = (attached.run.out_dir / CHECKPOINT_DIR / "learner.json").is_file()
+        claimed.append((attached.stats.updates, saved))
+        write_stats()
+
+    monkeypatch.setattr(attached, "_write_stats", checked_write_stats)
+    rng = np.random.default_rng(0)
+    per_round = attached.learner.attempts_per_update
+
+    async def main():
+        for episode in range(per_round - 1):
+            await attached._learn(_attempt(attached.learner.spec, episode, rng))
+        await asyncio.gather(*(attached._learn(_attempt(attached.learner.spec, per_round, rng))
+                               for _ in range(2)))
+
+    try:
+        asyncio.run(asyncio.wait_for(main(), 60))
+    finally:
+        attached.learner.close()
+        attached.metrics.close()
+    assert len(claimed) == per_round + 1
+    assert max(updates for updates, _ in claimed) >= 1
+    assert all(saved for updates, saved in claimed if updates >= 1), claimed
