@@ -20,8 +20,9 @@ A service is ready when its gRPC port accepts a connection; one that exits or do
 get ready within ``services.startup_timeout_s`` stops the start-up with a
 :class:`~mtasp.errors.UserError` quoting the end of its log. Services run in their own
 process groups, so a Ctrl-C reaches the launcher (which terminates its trials) and not
-them; :meth:`Stack.stop` then stops them, the trainer first (it drains its trials and
-writes its results), with SIGTERM, then SIGKILL after ``services.stop_timeout_s``.
+them; :meth:`Stack.stop` then stops them in tiers, the trainer first (it drains its trials and
+writes its results) and the services of a tier together, with SIGTERM, then SIGKILL after
+``services.stop_timeout_s``.
 
 Every service dies with the process that started it (Linux ``PR_SET_PDEATHSIG``), so a
 ``kill -9`` of ``mtasp train`` leaves no orphan writing to the run folder; while it runs,
@@ -189,12 +190,25 @@ class ServiceProcess:
             return "(no log)"
         return "\n".join(text[-lines:]) or "(empty log)"
 
-    def stop(self, timeout_s: float) -> int:
-        code = terminate(self.process, timeout_s)
+    def close_error_pipe(self) -> None:
         if self.error_pipe is not None:
             os.close(self.error_pipe)
             self.error_pipe = None
-        return code
+
+
+def stop_together(services: list[ServiceProcess], timeout_s: float) -> dict[str, int]:
+    """SIGTERM to every one of ``services`` at once, then SIGKILL to any still running after
+    ``timeout_s`` (one deadline for all): the stop takes the slowest one's time, not the sum."""
+    for service in services:
+        if service.process.poll() is None:
+            service.process.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + timeout_s
+    codes = {}
+    for service in services:
+        left = max(deadline - time.monotonic(), 0.0)
+        codes[service.name] = terminate(service.process, left, signalled=True)
+        service.close_error_pipe()
+    return codes
 
 
 class Stack:
@@ -385,11 +399,24 @@ class Stack:
                                     f"{service.log_tail()}")
 
     def stop(self) -> dict[str, int]:
-        """Stop the services started here, the trainer first; their exit statuses."""
+        """Stop the services started here, tier by tier (:data:`STOP_TIERS`); their exit statuses.
+
+        The services of a tier are stopped together, each within ``services.stop_timeout_s``.
+        """
         codes = {}
-        # The trainer first (it writes its results); the directory last (the others deregister).
-        order = sorted(self.processes, key=lambda s: (s.name != "datalog", s.name == "directory"))
-        for service in order:
-            codes[service.name] = service.stop(self.config.services.stop_timeout_s)
+        for tier in sorted({stop_tier(service.name) for service in self.processes}):
+            codes.update(stop_together([s for s in self.processes if stop_tier(s.name) == tier],
+                                       self.config.services.stop_timeout_s))
         self.processes.clear()
         return codes
+
+
+STOP_TIERS = (("datalog",), ("actors", "environment"), ("orchestrator", "model_registry"), ("directory",))
+"""The order :meth:`Stack.stop` stops the services in: the trainer first (it drains its trials and
+writes its results); then the orchestrator's and the registry's clients, so that none of them logs
+a lost connection; then those two; the directory last (the others deregister from it)."""
+
+
+def stop_tier(name: str) -> int:
+    """The index of service ``name`` in :data:`STOP_TIERS` (another service: with the clients)."""
+    return next((index for index, tier in enumerate(STOP_TIERS) if name in tier), 1)

@@ -122,6 +122,8 @@ def test_actors_follow_the_published_weights_and_versions_advance(finished_run: 
     assert all(int(r["policy_lag_max"]) == 0 for r in metrics)  # episode e+1 waited for e's weights
     actor_log = (finished_run / "logs" / "actors.log").read_text()
     assert actor_log.count("student: loaded registry version") >= 3
+    # The actors stop before the registry they follow (Stack.stop's tiers): no lost-connection errors.
+    assert "communication lost" not in actor_log, actor_log[-2000:]
 
 
 @pytest.mark.slow

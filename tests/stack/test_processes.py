@@ -80,3 +80,47 @@ def test_the_stack_holds_every_chosen_port_until_its_service_is_spawned(tmp_path
         stack.start()
     assert held == [True]
     assert processes.free_port  # still there for tests and tools that only need a number
+
+
+# A service stand-in: on SIGTERM it notes its name in a shared log, then exits only once its
+# tier-mate has had SIGTERM too (or gives up, status 3): stopped one at a time, it would never
+# see that. Ready once its handler is in place.
+STAND_IN = """
+import pathlib, signal, sys, time
+name, folder, mate = sys.argv[1], pathlib.Path(sys.argv[2]), sys.argv[3]
+def on_term(*_):
+    with open(folder / "stopped", "a") as log:
+        log.write(name + "\\n")
+    (folder / f"{name}.term").touch()
+    deadline = time.monotonic() + 20
+    while mate and not (folder / f"{mate}.term").exists():
+        if time.monotonic() > deadline:
+            sys.exit(3)
+        time.sleep(0.01)
+    sys.exit(0)
+signal.signal(signal.SIGTERM, on_term)
+(folder / f"{name}.ready").touch()
+while True:
+    signal.pause()
+"""
+
+
+def test_the_stack_stops_in_tiers_and_each_tier_together(tmp_path):
+    from tests.helpers.services import wait_until
+
+    mates = {"datalog": "", "actors": "environment", "environment": "actors",
+             "orchestrator": "model_registry", "model_registry": "orchestrator", "directory": ""}
+    stack = Stack(load_run_config("fetch-reach-quick"), tmp_path, "r1")
+    for name in ["directory", "model_registry", "orchestrator", "environment", "actors", "datalog"]:
+        process = subprocess.Popen([sys.executable, "-c", STAND_IN, name, str(tmp_path), mates[name]])
+        stack.processes.append(processes.ServiceProcess(name, "", process, tmp_path / f"{name}.log"))
+    try:
+        wait_until(lambda: all((tmp_path / f"{name}.ready").exists() for name in mates), 60, "the stand-ins")
+        codes = stack.stop()
+    finally:
+        for service in stack.processes:
+            service.process.kill()
+    assert codes == dict.fromkeys(mates, 0)
+    order = (tmp_path / "stopped").read_text().split()
+    assert [processes.stop_tier(name) for name in order] == [0, 1, 1, 2, 2, 3], order
+    assert not stack.processes
