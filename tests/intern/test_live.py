@@ -76,12 +76,13 @@ def test_the_lease_is_written_and_released_off_the_event_loop(tmp_path, monkeypa
 def _attempt(spec, episode: int, rng: np.random.Generator) -> SimpleNamespace:
     """A recorder whose trial held one 5-step intern attempt (what ``LiveIntern._learn`` reads)."""
     steps = 5
-    shape = lambda array, *lead: (*lead, *array.shape)
-    goal = rng.uniform(-1, 1, shape(spec.goal)).astype(np.float32)
-    phase = Phase(vectors=rng.uniform(-1, 1, shape(spec.observation, steps + 1)).astype(np.float32),
-                  achieved_goals=rng.uniform(-1, 1, shape(spec.goal, steps + 1)).astype(np.float32),
-                  actions=rng.uniform(-1, 1, shape(spec.action, steps)).astype(np.float32),
-                  desired_goal=goal, truncated=True)
+
+    def uniform(array_spec, *lead: int) -> np.ndarray:
+        return rng.uniform(-1, 1, (*lead, *array_spec.shape)).astype(np.float32)
+
+    goal = uniform(spec.goal)
+    phase = Phase(vectors=uniform(spec.observation, steps + 1), achieved_goals=uniform(spec.goal, steps + 1),
+                  actions=uniform(spec.action, steps), desired_goal=goal, truncated=True)
     rollout = Rollout(episode=episode, teacher_index=0, start_state=StartState(spec.name, b""), goal=goal,
                       goal_valid=True, intern=phase)
     return SimpleNamespace(finish=lambda: SimpleNamespace(rollout=rollout))

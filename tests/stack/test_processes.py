@@ -14,6 +14,7 @@ import pytest
 from mtasp.config.run import load_run_config
 from mtasp.stack import processes
 from mtasp.stack.processes import Stack, die_with_parent, reserve_port
+from tests.helpers.services import wait_until
 
 
 def bindable(port: int) -> bool:
@@ -106,8 +107,6 @@ while True:
 
 
 def test_the_stack_stops_in_tiers_and_each_tier_together(tmp_path):
-    from tests.helpers.services import wait_until
-
     mates = {"datalog": "", "actors": "environment", "environment": "actors",
              "orchestrator": "model_registry", "model_registry": "orchestrator", "directory": ""}
     stack = Stack(load_run_config("fetch-reach-quick"), tmp_path, "r1")
