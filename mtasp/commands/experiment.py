@@ -113,10 +113,11 @@ def run_spec(args: argparse.Namespace) -> int:
 
 def _dry_run_line(grid: Grid, cell: Cell) -> str:
     """A cell's state and the command it would run (an offline cell waits for its source's goals)."""
-    from mtasp.experiment.runner import command
+    from mtasp.experiment.runner import command, source_cell
 
     if grid.done(cell):
         return "done"
-    if cell.grid.kind == "offline" and not (grid.work / cell.source_key / "goals.jsonl").is_file():
+    # A source still running (or killed) has a goals.jsonl too, but not all of its goals yet.
+    if cell.grid.kind == "offline" and not grid.done(source_cell(grid, cell)):
         return f"waits for {cell.source_key}, then trains on its goals.jsonl"
     return f"to run  {' '.join(command(grid, cell))}"

@@ -110,7 +110,7 @@ def command(grid: Grid, cell: Cell) -> list[str]:
         return [*tool, "--resume", str(run_dir), *quiet]
     fresh = ["--run-dir", str(run_dir), "--overwrite", *quiet]
     if cell.grid.kind == "offline":
-        source = grid.goals_of(_source(grid, cell))
+        source = grid.goals_of(source_cell(grid, cell))
         return [*tool, "--from-goals", str(source), *fresh, *[f"--set={item}" for item in cell.overrides]]
     config_file = run_dir.with_suffix(".yaml")
     config_file.parent.mkdir(parents=True, exist_ok=True)
@@ -119,7 +119,8 @@ def command(grid: Grid, cell: Cell) -> list[str]:
     return [*tool, "--config", str(config_file), *fresh, *baseline]
 
 
-def _source(grid: Grid, cell: Cell) -> Cell:
+def source_cell(grid: Grid, cell: Cell) -> Cell:
+    """The cell whose goals offline ``cell`` trains on."""
     return next(c for c in cells(grid.spec) if c.key == cell.source_key)
 
 

@@ -212,3 +212,27 @@ def _untimed(table: Path) -> list[dict[str, str]]:
 
     with table.open(newline="") as handle:
         return [{k: v for k, v in row.items() if not k.endswith("_s")} for row in csv.DictReader(handle)]
+
+
+def test_the_dry_run_shows_an_offline_cell_waiting_until_its_source_is_done(tmp_path: Path) -> None:
+    """A killed source cell leaves a partial goals.jsonl: its offline cell still waits for it."""
+    from mtasp.experiment.results import SUMMARY
+
+    spec = _spec(tmp_path, {"name": "slow-offline", "offline_from": "slow"})
+    work, results = tmp_path / "work", tmp_path / "results"
+    dry_run = [sys.executable, "-m", "mtasp", "experiment", "run", str(spec), "--work", str(work),
+               "--results", str(results), "--dry-run"]
+
+    def offline_line() -> str:
+        out = subprocess.run(dry_run, cwd=REPO, capture_output=True, text=True, check=True).stdout
+        return next(line for line in out.splitlines() if line.startswith("slow-offline/seed1"))
+
+    slow_run = work / "slow" / "seed1"
+    slow_run.mkdir(parents=True)
+    (slow_run / "goals.jsonl").write_text('{"episode": 0}\n')   # the killed cell's first goals
+    assert "waits for slow/seed1" in offline_line()
+    (results / "slow" / "seed1").mkdir(parents=True)
+    (results / "slow" / "seed1" / SUMMARY).write_text("{}")     # now the source is done
+    line = offline_line()
+    assert "to run" in line
+    assert f"--from-goals {slow_run}" in line
