@@ -50,6 +50,7 @@ from mtasp.errors import UserError
 from mtasp.intern.lease import intern_attached
 from mtasp.intern.offline import load_recorded_goals, recorded_goal_trials
 from mtasp.sdk.model_sync import ANNOUNCING_AGENT, Announcement, model_id
+from mtasp.stack.processes import LAUNCHER_STATS_FILE
 from mtasp.tasks.catalog import task_spec
 from mtasp.trial.plan import TrialPlan, evaluation_due, evaluation_trials, training_trials
 from mtasp.trial.reports import LostTrial, ReportFollower, evaluation_key
@@ -57,7 +58,7 @@ from mtasp.trial.reports import LostTrial, ReportFollower, evaluation_key
 from .trials import Endpoints, trial_parameters
 
 log = logging.getLogger("mtasp.launcher")
-STATS_FILE = "launcher_stats.json"
+STATS_FILE = LAUNCHER_STATS_FILE
 MAX_BACKOFF_S = 30.0
 LEASE_POLL_S = 0.05  # how often the launcher looks for an expected intern's lease file
 TERMINATE_TIMEOUT_S = 10.0
@@ -85,6 +86,7 @@ class LaunchStats:
     retries: int = 0                       # ... and started again
     lost: list[dict[str, Any]] = field(default_factory=list)  # each one: id, mode, episode, reason
     sessions: int = 0                      # launcher runs of this run folder (1 + the resumes)
+    first_trial_at: float = 0.0            # Unix time this session's first trial started (0: none yet)
 
     def to_dict(self) -> dict[str, Any]:
         return {"trials_started": self.trials_started, "trials_ended": self.trials_ended,
@@ -93,7 +95,8 @@ class LaunchStats:
                 "first_intern_episode": self.first_intern_episode,
                 "wall_s": self.wall_s, "interrupted": self.interrupted, "error": self.error,
                 "trials_lost": self.trials_lost, "trials_stalled": self.trials_stalled,
-                "retries": self.retries, "lost": self.lost, "sessions": self.sessions}
+                "retries": self.retries, "lost": self.lost, "sessions": self.sessions,
+                "first_trial_at": self.first_trial_at}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LaunchStats:
@@ -346,6 +349,7 @@ class Launcher:
     async def run(self) -> LaunchStats:
         self._clock = (time.perf_counter(), self.stats.wall_s)
         self.stats.sessions += 1
+        self.stats.first_trial_at = 0.0
         self.stats.interrupted, self.stats.error = False, ""
         await check_endpoints(self.endpoints, self.config.launcher.connect_timeout_s)
         context = cogment.Context(user_id="mtasp-launcher", cog_settings=_cog_settings())
@@ -536,6 +540,7 @@ class Launcher:
             watcher.forget(plan.trial_id, ended)
             raise UserError(f"the orchestrator did not start trial {plan.trial_id} (is the id already used?)")
         self._in_flight.add(trial_id)
+        self.stats.first_trial_at = self.stats.first_trial_at or time.time()
         self.stats.trials_started += 1
         self.stats.by_mode[plan.mode] += 1
         try:

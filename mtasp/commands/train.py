@@ -31,7 +31,13 @@ from mtasp.run.resume import plan_resume
 from mtasp.run.tracking import check_tracker
 from mtasp.sdk.requirement import require_cogment
 from mtasp.stack.official import AUTO, resolve_cogment
-from mtasp.stack.processes import Stack, die_with_parent, python_module
+from mtasp.stack.processes import (
+    LAUNCHER_STATS_FILE,
+    Stack,
+    die_with_parent,
+    python_module,
+    write_timings,
+)
 from mtasp.stack.supervisor import SERVICE_LOST, stop_launcher, supervise
 
 ENDPOINT_FLAGS = ("orchestrator", "model_registry", "environment", "actors", "datalog")
@@ -120,9 +126,18 @@ def execute(run_dir: Path, config: RunConfig, run_id: str, progress: bool, resum
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the services' stop is not cut short either
         exits = stack.stop()
         signal.signal(signal.SIGTERM, previous)
+    write_timings(run_dir, stack.timings, _first_trial_at(run_dir))
     failed = {name: status for name, status in exits.items() if status not in (0, -15)}
     report(run_dir, code, time.perf_counter() - started, failed)
     return code
+
+
+def _first_trial_at(run_dir: Path) -> float:
+    """When the launcher started this session's first trial (``launcher_stats.json``); 0: it did not."""
+    try:
+        return float(json.loads((run_dir / LAUNCHER_STATS_FILE).read_text()).get("first_trial_at", 0.0))
+    except (OSError, ValueError):
+        return 0.0
 
 
 def prepare_resume(args: argparse.Namespace) -> tuple[Path, RunConfig, str]:

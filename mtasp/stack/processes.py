@@ -54,6 +54,8 @@ from mtasp.stack.official import official_services
 
 LOG_DIR = "logs"
 SERVICES_FILE = "services.json"
+TIMINGS_FILE = "timings.json"
+LAUNCHER_STATS_FILE = "launcher_stats.json"  # written by the launcher (mtasp.app.orchestrator)
 PR_SET_PDEATHSIG = 1
 READY_POLL_S = 0.25  # the longest a dead service goes unnoticed while we wait on its port
 
@@ -225,6 +227,7 @@ class Stack:
         self.urls = {name: getattr(config.services, name) for name in
                      ("model_registry", "orchestrator", "environment", "actors", "datalog")}
         self.directory = config.services.directory  # with services.discover; empty: started here
+        self.timings = StackTimings()
 
     def start(self) -> dict[str, str]:
         """Start the missing services, all at once, and wait until each accepts connections.
@@ -232,6 +235,7 @@ class Stack:
         Every port is chosen first, so each service is told its peers' endpoints up front;
         the services that need the registry (actors, trainer) wait for it themselves.
         """
+        self.timings.spawned_at = time.time()
         ports = {name: reserve_port(self.host) for name, url in self.urls.items() if not url}
         for name, reservation in ports.items():
             self.urls[name] = f"grpc://{self.host}:{reservation.port}"
@@ -243,8 +247,10 @@ class Stack:
             self._write_services_file()
             for service in self.processes:
                 self._wait_ready(service, service.url.removeprefix("grpc://"))
+                self.timings.ready_s[service.name] = time.time() - self.timings.spawned_at
             if self.config.services.discover:
                 wait_registered(self.directory, list(ports), self.config.services.startup_timeout_s)
+            self.timings.ready_s["all"] = time.time() - self.timings.spawned_at
         except BaseException:
             self.stop()
             raise
@@ -405,10 +411,38 @@ class Stack:
         """
         codes = {}
         for tier in sorted({stop_tier(service.name) for service in self.processes}):
-            codes.update(stop_together([s for s in self.processes if stop_tier(s.name) == tier],
-                                       self.config.services.stop_timeout_s))
+            began = time.perf_counter()
+            services = [s for s in self.processes if stop_tier(s.name) == tier]
+            codes.update(stop_together(services, self.config.services.stop_timeout_s))
+            self.timings.stop_s["+".join(s.name for s in services)] = time.perf_counter() - began
         self.processes.clear()
         return codes
+
+
+@dataclass
+class StackTimings:
+    """How long the services took to start and to stop (``RUN/timings.json``, :func:`write_timings`)."""
+
+    spawned_at: float = 0.0   # Unix time the first service was spawned
+    # service -> until it accepted connections (checked in start order, so a service checked
+    # after a slower one reads that one's time); "all": every service spawned here
+    ready_s: dict[str, float] = field(default_factory=dict)
+    stop_s: dict[str, float] = field(default_factory=dict)  # each tier's stop, in stop order
+
+
+def write_timings(run_dir: Path, timings: StackTimings, first_trial_at: float) -> None:
+    """``RUN/timings.json``: the services' start-up, the first trial's start and the stop, in seconds.
+
+    ``first_trial_at`` is the launcher's Unix time (``launcher_stats.json``), so the start-up
+    reads across processes: from spawning the services to the first trial the orchestrator started.
+    """
+    first_trial_s = round(first_trial_at - timings.spawned_at, 3) if first_trial_at else None
+    document = {"services_ready_s": round(timings.ready_s.get("all", 0.0), 3), "first_trial_s": first_trial_s,
+                "stop_s": round(sum(timings.stop_s.values()), 3),
+                "ready_by_service_s": {name: round(took, 3) for name, took in timings.ready_s.items()
+                                       if name != "all"},
+                "stop_tiers_s": {name: round(took, 3) for name, took in timings.stop_s.items()}}
+    atomic_write(run_dir / TIMINGS_FILE, (json.dumps(document, indent=2) + "\n").encode())
 
 
 STOP_TIERS = (("datalog",), ("actors", "environment"), ("orchestrator", "model_registry"), ("directory",))
