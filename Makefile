@@ -77,6 +77,7 @@ bench: setup $(BENCH_STAMP)
 	nice -n 10 $(PY) benchmarks/updates.py --stacked-only --json $(BENCH_OUT)/updates.json
 	nice -n 10 $(PY) benchmarks/distributed.py --lockstep-only --json $(BENCH_OUT)/lockstep.json
 	nice -n 10 $(PY) benchmarks/peers.py --json $(BENCH_OUT)/peers.json
+	nice -n 10 $(PY) benchmarks/startup.py --json $(BENCH_OUT)/startup.json
 
 clean:
 	rm -rf $(VENV) mtasp/spec/generated

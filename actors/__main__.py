@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 import torch
 
-from mtasp.sdk.context import configure_logging, make_context, model_registry, run_service, serve_service
+from mtasp.sdk.context import (
+    configure_logging,
+    exit_service,
+    make_context,
+    model_registry,
+    run_service,
+    serve_service,
+)
 
 from .service import ActorService
 
@@ -42,4 +48,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_service(main())

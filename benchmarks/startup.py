@@ -63,8 +63,8 @@ def cpu_of_children() -> float:
 
 def one_run(work: Path, index: int) -> dict:
     run_dir = work / f"run{index}"
-    argv = [sys.executable, "-m", "mtasp", "train", "--preset", "fetch-reach-quick", "--run-dir", str(run_dir),
-            "--no-progress", "--set", "curriculum.episodes=1"]
+    argv = [sys.executable, "-m", "mtasp", "train", "--preset", "fetch-reach-quick",
+            "--run-dir", str(run_dir), "--no-progress", "--set", "curriculum.episodes=1"]
     cpu, started = cpu_of_children(), time.perf_counter()
     done = subprocess.run(argv, cwd=REPO, capture_output=True, text=True)
     wall, cpu = time.perf_counter() - started, cpu_of_children() - cpu
@@ -93,9 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="mtasp-startup-") as work:
         runs = [one_run(Path(work), i) for i in range(args.runs)]
     for i, run in enumerate(runs):
-        print(f"run {i}: services ready {run['services_ready_s']:.2f} s, first trial {run['first_trial_s']:.2f} s, "
-              f"stop {run['stop_s']:.2f} s {run['stop_tiers_s']}; {run['end_to_end_s']:.1f} s end to end, "
-              f"{run['cpu_s']:.1f} CPU s", flush=True)
+        print(f"run {i}: services ready {run['services_ready_s']:.2f} s, "
+              f"first trial {run['first_trial_s']:.2f} s, stop {run['stop_s']:.2f} s {run['stop_tiers_s']}; "
+              f"{run['end_to_end_s']:.1f} s end to end, {run['cpu_s']:.1f} CPU s", flush=True)
     components = {name: component_s(code) for name, code in COMPONENTS.items()}
     for name, seconds in components.items():
         print(f"  {name:28s} {seconds:6.2f} s", flush=True)
@@ -103,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"median: first trial {first_trial:.2f} s after the services spawn, stop {stop:.2f} s; "
           f"together {first_trial + stop:.2f} s (target < 3 s)", flush=True)
     write_json(args.json, {
-        "benchmark": "startup", "machine": {"platform": platform.platform(), "python": platform.python_version()},
+        "benchmark": "startup",
+        "machine": {"platform": platform.platform(), "python": platform.python_version()},
         "runs": runs, "components_s": components,
         "median": {"services_ready_s": median_of(runs, "services_ready_s"), "first_trial_s": first_trial,
                    "stop_s": stop, "start_and_stop_s": round(first_trial + stop, 3)},

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
-from mtasp.sdk.context import configure_logging, make_context, run_service, serve_service
+from mtasp.sdk.context import configure_logging, exit_service, make_context, run_service, serve_service
 
 from .service import EnvironmentService
 
@@ -31,4 +30,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_service(main())

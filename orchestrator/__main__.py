@@ -35,6 +35,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                        ("actors", "the actor service"), ("datalog", "the trainer's datalog endpoint")):
         parser.add_argument(f"--{name}", required=True, metavar="URL", help=f"{what}, grpc://host:port")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--services-starting", type=float, default=0.0, metavar="S",
+                        help="the services were just started: wait up to S s for them to answer "
+                             "(default: launcher.connect_timeout_s)")
     return parser.parse_args(argv)
 
 
@@ -51,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
                           environment=args.environment, actors=args.actors, datalog=args.datalog)
     try:
         launcher = Launcher(config, args.run_id, endpoints, progress=not args.no_progress,
-                            run_dir=args.run_dir)
+                            run_dir=args.run_dir, services_starting_s=args.services_starting)
         launcher.stats = previous_stats(args.run_dir / STATS_FILE)
     except UserError as error:  # e.g. an offline.goals that is not a goal dataset
         print(f"launcher: error: {error}", file=sys.stderr)

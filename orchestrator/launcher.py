@@ -322,8 +322,12 @@ class Launcher:
     """Runs one training run's trials against running services."""
 
     def __init__(self, config: RunConfig, run_id: str, endpoints: Endpoints, progress: bool = True,
-                 run_dir: Path | None = None) -> None:
+                 run_dir: Path | None = None, services_starting_s: float = 0.0) -> None:
+        """``services_starting_s``: the services were started with this launcher (``mtasp train``
+        starts it while they start): how long they may take to answer, instead of
+        ``launcher.connect_timeout_s``."""
         self.config = config
+        self.connect_timeout_s = max(config.launcher.connect_timeout_s, services_starting_s)
         self.run_id = run_id
         self.endpoints = endpoints
         self.spec = task_spec(config.task)
@@ -351,7 +355,7 @@ class Launcher:
         self.stats.sessions += 1
         self.stats.first_trial_at = 0.0
         self.stats.interrupted, self.stats.error = False, ""
-        await check_endpoints(self.endpoints, self.config.launcher.connect_timeout_s)
+        await check_endpoints(self.endpoints, self.connect_timeout_s)
         context = cogment.Context(user_id="mtasp-launcher", cog_settings=_cog_settings())
         controller = context.get_controller(cogment.Endpoint(self.endpoints.orchestrator))
         if inspect.isawaitable(controller):  # cogment://discover: the SDK asks the directory first

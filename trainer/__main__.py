@@ -25,6 +25,7 @@ from mtasp.run.core import TrainerCore
 from mtasp.sdk.context import (
     check_reachable,
     configure_logging,
+    exit_service,
     make_context,
     model_registry,
     serve_registered,
@@ -160,4 +161,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_service(main())

@@ -33,12 +33,14 @@ from mtasp.sdk.requirement import require_cogment
 from mtasp.stack.official import AUTO, resolve_cogment
 from mtasp.stack.processes import (
     LAUNCHER_STATS_FILE,
+    TIMINGS_FILE,
     Stack,
     die_with_parent,
     python_module,
+    terminate,
     write_timings,
 )
-from mtasp.stack.supervisor import SERVICE_LOST, stop_launcher, supervise
+from mtasp.stack.supervisor import LAUNCHER_GRACE_S, SERVICE_LOST, stop_launcher, supervise
 
 ENDPOINT_FLAGS = ("orchestrator", "model_registry", "environment", "actors", "datalog")
 SIGTERM_STATUS = 143  # 128 + SIGTERM, as a shell reports a process that SIGTERM ended
@@ -118,7 +120,9 @@ def execute(run_dir: Path, config: RunConfig, run_id: str, progress: bool, resum
     code = 1
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        urls = stack.start()
+        urls = stack.spawn()
+        if config.services.discover:  # the launcher finds the services through the directory
+            stack.wait_ready()
         code = run_launcher(stack, run_dir, run_id, urls, progress=progress)
     except KeyboardInterrupt as interrupt:
         code = SIGTERM_STATUS if isinstance(interrupt, Terminated) else 130
@@ -126,7 +130,10 @@ def execute(run_dir: Path, config: RunConfig, run_id: str, progress: bool, resum
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the services' stop is not cut short either
         exits = stack.stop()
         signal.signal(signal.SIGTERM, previous)
-    write_timings(run_dir, stack.timings, _first_trial_at(run_dir))
+    try:
+        write_timings(run_dir, stack.timings, _first_trial_at(run_dir))
+    except OSError as error:  # e.g. the full disk that stopped the run: a diagnostic fails nothing
+        note(f"warning: could not write {TIMINGS_FILE}: {error}")
     failed = {name: status for name, status in exits.items() if status not in (0, -15)}
     report(run_dir, code, time.perf_counter() - started, failed)
     return code
@@ -227,13 +234,21 @@ def write_run_files(run_dir: Path, config: RunConfig, run_id: str) -> None:
 
 
 def run_launcher(stack: Stack, run_dir: Path, run_id: str, urls: dict[str, str], progress: bool) -> int:
-    """Run the launcher in the foreground, under supervision; on Ctrl-C let it terminate its trials."""
+    """Run the launcher in the foreground, under supervision; on Ctrl-C let it terminate its trials.
+
+    Services still starting (``stack.ready`` false) are waited for here while the launcher
+    starts beside them: its imports (a few tenths of a second) are then not on the start-up's path.
+    """
     argv = [*python_module("mtasp.app.orchestrator"), "--run-dir", str(run_dir), "--run-id", run_id,
             *[arg for name in ENDPOINT_FLAGS for arg in (f"--{name.replace('_', '-')}", urls[name])]]
     if not progress:
         argv.append("--no-progress")
+    if not stack.ready:
+        argv += ["--services-starting", str(stack.config.services.startup_timeout_s)]
     launcher = subprocess.Popen(argv, env=stack.launcher_env(), preexec_fn=die_with_parent)
     try:
+        if not stack.ready:
+            _wait_for_services(stack, launcher)
         return supervise(stack, launcher, run_dir)
     except KeyboardInterrupt as interrupt:
         # A Ctrl-C reached the launcher too (same process group); a SIGTERM may have reached
@@ -241,6 +256,17 @@ def run_launcher(stack: Stack, run_dir: Path, run_id: str, urls: dict[str, str],
         if isinstance(interrupt, Terminated) and launcher.poll() is None:
             launcher.send_signal(signal.SIGTERM)
         stop_launcher(launcher, interrupted=True)  # let it clean up, bounded
+        raise
+
+
+def _wait_for_services(stack: Stack, launcher: subprocess.Popen) -> None:
+    """:meth:`Stack.wait_ready`; if a service does not get ready, the launcher waiting for it stops too."""
+    try:
+        stack.wait_ready()
+    except UserError:
+        # SIGTERM, not the supervisor's SIGINT: a launcher still importing dies quietly of it
+        # (a KeyboardInterrupt would print a traceback); one already running takes it as Ctrl-C.
+        terminate(launcher, LAUNCHER_GRACE_S, signal.SIGTERM)
         raise
 
 

@@ -24,6 +24,13 @@ def bind_host() -> str:
 # gRPC enables SO_REUSEPORT by default, which lets a second server silently share a taken port.
 SERVER_OPTIONS: tuple[tuple[str, int], ...] = (("grpc.so_reuseport", 0),)
 
+# A channel that waits for a server still starting (readiness probes): with gRPC's default
+# reconnect backoff (1 s, then x1.6) a server up 1.2 s after the first try is seen at about
+# 2.8 s; retrying every 100 ms sees it at once (measured in both cases).
+PROBE_CHANNEL_OPTIONS: tuple[tuple[str, int], ...] = (
+    ("grpc.initial_reconnect_backoff_ms", 100), ("grpc.min_reconnect_backoff_ms", 100),
+    ("grpc.max_reconnect_backoff_ms", 100))
+
 
 # The fd of a socket that holds this process's port until it binds it (mtasp.stack.processes).
 RESERVED_FD_ENV = "MTASP_RESERVED_PORT_FD"

@@ -262,6 +262,11 @@ class MTASPLearner:
 
     # ------------------------------------------------------------------ publish, save, load
 
+    def build_optimizers(self) -> None:
+        """Build every agent's optimisers now rather than at its first update (:meth:`TD3.optimizers`)."""
+        for agent in self.agents.values():
+            agent.td3.optimizers()
+
     def policy_bytes(self, agent: str) -> bytes:
         """The safetensors bytes of ``agent``'s PolicyNet, for ``Policy.load_bytes``."""
         if agent not in self.agents:

@@ -118,11 +118,10 @@ class TD3:
         self.policy, self.critic = policy, critic
         self.policy_target = copy.deepcopy(policy).requires_grad_(False)
         self.critic_target = copy.deepcopy(critic).requires_grad_(False)
+        self._optimizers: tuple[torch.optim.Adam, torch.optim.Adam] | None = None  # see optimizers()
         # The fused Adam is one kernel for all of a network's tensors: at 64x64, an update is
         # bound by per-call overhead, and the per-tensor loop was a fifth of it.
-        fused = policy_device_supports_fused(policy)
-        self.policy_optimizer = torch.optim.Adam(policy.parameters(), lr=config.actor_lr, fused=fused)
-        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, fused=fused)
+        self._fused = policy_device_supports_fused(policy)
         self.generator = generator
         # Parameter lists walked once here, not on every update.
         self._pairs = [(_tensors(t.parameters()), _tensors(o.parameters()), _tensors(t.buffers()),
@@ -132,6 +131,33 @@ class TD3:
         self._critic_params = _tensors(critic.parameters())
         self.updates = 0          # critic updates so far
         self.actor_updates = 0
+
+    def optimizers(self) -> tuple[torch.optim.Adam, torch.optim.Adam]:
+        """The (policy, critic) Adams, built on first use.
+
+        A process's first ``torch.optim`` optimiser imports ``torch._dynamo`` (about a second on
+        this machine's cores); built lazily, it is not paid before a trainer publishes the
+        initial weights the first trials wait for. An optimiser never built is one never
+        stepped: its state is empty (:attr:`optimizers_built`, which checkpoints record).
+        """
+        if self._optimizers is None:
+            # The parameters of the networks given at construction, as an eager build would have.
+            self._optimizers = (
+                torch.optim.Adam(self._policy_params, lr=self.config.actor_lr, fused=self._fused),
+                torch.optim.Adam(self._critic_params, lr=self.config.critic_lr, fused=self._fused))
+        return self._optimizers
+
+    @property
+    def optimizers_built(self) -> bool:
+        return self._optimizers is not None
+
+    @property
+    def policy_optimizer(self) -> torch.optim.Adam:
+        return self.optimizers()[0]
+
+    @property
+    def critic_optimizer(self) -> torch.optim.Adam:
+        return self.optimizers()[1]
 
     def networks(self) -> dict[str, PolicyNet | CriticNet]:
         return {"policy": self.policy, "critic": self.critic,

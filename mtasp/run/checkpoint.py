@@ -11,8 +11,9 @@
                                the buffer's ``S``-th to ``E``-th added transitions
 ``rng.safetensors``            torch's global generator and each agent's TD3 generator
 ``state.json``                 the episode counter ``E``; numpy generator states; optimiser
-                               hyper-parameters; the trainer's stats; how much of the goal
-                               dataset belongs to episodes before ``E``
+                               hyper-parameters (null for an agent not yet updated, whose
+                               optimisers were never built); the trainer's stats; how much of
+                               the goal dataset belongs to episodes before ``E``
 ``manifest.json``              SHA-256 and size of every other file (written last)
 =============================  =============================================================
 
@@ -127,7 +128,10 @@ def save_checkpoint(run_dir: Path, learner: MTASPLearner, state: TrainerState,
     generators = {"global": torch.get_rng_state()}
     for name, agent in learner.agents.items():
         td3 = agent.td3
-        tensors, groups = _optimizer_state({"policy": td3.policy_optimizer, "critic": td3.critic_optimizer})
+        # Optimisers never built were never stepped: nothing to save (None), and building them
+        # here would put their import before a fresh trainer's first publish (TD3.optimizers).
+        tensors, groups = (_optimizer_state({"policy": td3.policy_optimizer, "critic": td3.critic_optimizer})
+                           if td3.optimizers_built else ({}, None))
         save_tensors(tensors, str(staging / "optimizers" / f"{_file_name(name)}.safetensors"))
         generators[f"agent/{name}"] = td3.generator.get_state()
         agents[name] = {"updates": td3.updates, "actor_updates": td3.actor_updates, "optimizers": groups,
@@ -370,9 +374,10 @@ def load_checkpoint(run_dir: Path, learner: MTASPLearner) -> TrainerState | None
         td3 = agent.td3
         td3.updates, td3.actor_updates = int(saved["updates"]), int(saved["actor_updates"])
         td3.generator.set_state(generators[f"agent/{name}"])
-        tensors = load_tensors(str(final / "optimizers" / f"{_file_name(name)}.safetensors"))
-        _load_optimizers({"policy": td3.policy_optimizer, "critic": td3.critic_optimizer}, tensors,
-                         saved["optimizers"])
+        if saved["optimizers"] is not None:  # None: never stepped, as a fresh optimiser
+            tensors = load_tensors(str(final / "optimizers" / f"{_file_name(name)}.safetensors"))
+            _load_optimizers({"policy": td3.policy_optimizer, "critic": td3.critic_optimizer}, tensors,
+                             saved["optimizers"])
         agent.buffer.rng.bit_generator.state = saved["rng"]
     learner.rng.bit_generator.state = document["learner_rng"]
     learner.demos.rng.bit_generator.state = document["demonstrations_rng"]

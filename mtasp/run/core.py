@@ -51,7 +51,7 @@ from mtasp.run.gating import EpisodeGate, TrainedEpisode
 from mtasp.run.goal_dataset import FILE_NAME as GOALS_FILE
 from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
 from mtasp.run.metrics import MetricsLog, budget_axes
-from mtasp.run.plots import PLOT_FILE, plot_run
+from mtasp.run.plots import PLOT_FILE, import_plotting, plot_run
 from mtasp.run.resume import cut_goal_dataset, plan_resume
 from mtasp.run.tracking import open_tracker
 from mtasp.sdk.context import Offload
@@ -95,7 +95,8 @@ class TrainerCore:
                                     to_dict(config))
         self.metrics = MetricsLog(self.run_dir, tensorboard=tensorboard, tracker=self.tracker,
                                   purge_step=state.episode + 1 if point is not None else None)
-        self.figures = (GoalFigures(self.task, self.run_dir, self.metrics.writer, config.figures.recent_goals)
+        self.figures = (GoalFigures(self.task, self.run_dir, lambda: self.metrics.writer,
+                                   config.figures.recent_goals)
                         if config.figures.every else None)
         self._eval_rounds, self._drawn_episode = 0, -1
         self._eval_goals: tuple[np.ndarray, np.ndarray] | None = None  # the last round's goals, outcomes
@@ -119,6 +120,7 @@ class TrainerCore:
         self.gate = EpisodeGate(config, self.trial_report.evaluated)
         self._published_versions: dict[str, int] = {}  # agent -> learner version last announced
         self.last_checkpoint: dict[str, float | int | bool] = {}
+        self.warmed_up: asyncio.Future | None = None  # start()'s warm-up (_warm_up), once started
         if point is not None:
             self._restore(state, point.goals, point.rows)
 
@@ -147,6 +149,16 @@ class TrainerCore:
         await self._send_report()
         await self._publish(self.episode)
         self._episode_started = time.perf_counter()
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """While the first trials run, build what the trainer's start did not wait for: the
+        optimisers (their first one imports ``torch._dynamo``), the plotting modules and the
+        TensorBoard writer. Else the first update, figure and metrics row would pay for them."""
+        self.warmed_up = asyncio.gather(self._learner_thread(self.learner.build_optimizers),
+                                        self._io(import_plotting), self._io(lambda: self.metrics.writer))
+        self._background.add(self.warmed_up)
+        self.warmed_up.add_done_callback(self._background.discard)
 
     async def close(self) -> None:
         """Write the final weights, the stats and the plot; release everything."""

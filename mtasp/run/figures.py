@@ -16,19 +16,19 @@ safe on worker threads.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.colors import ListedColormap
-from matplotlib.figure import Figure
 
 from mtasp.atomic import atomic_write
 from mtasp.tasks.base import GoalTask
+
+if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn: the trainer starts without it
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 FIGURES_DIR = "figures"
 FIGURE_NAMES = ("teacher_goals", "evaluation", "coverage")
@@ -106,6 +106,8 @@ def _scatter(axes: list[Axes], space: GoalSpace, goals: np.ndarray, **style: Any
 
 
 def _new_figure(space: GoalSpace, rows: int = 1, blocks_per_row: int = 1) -> Figure:
+    from matplotlib.figure import Figure
+
     width = PANEL_INCHES * len(space.panels) * blocks_per_row + 1.0
     return Figure(figsize=(width, PANEL_INCHES * rows), dpi=80)
 
@@ -166,6 +168,8 @@ def coverage_figure(
     title: str,
 ) -> Figure:
     """Per teacher, the coverage-grid cells its goals reached (projected for 3-D goals), in rows of blocks."""
+    from matplotlib.colors import ListedColormap
+
     teachers = sorted(teacher_goals) or [0]
     per_row = min(len(teachers), max(1, MAX_PANELS_PER_ROW // len(space.panels)))
     rows = -(-len(teachers) // per_row)
@@ -195,6 +199,8 @@ def png_bytes(figure: Figure) -> bytes:
     """The figure as PNG, drawn on an Agg canvas of its own."""
     import io
 
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     canvas = FigureCanvasAgg(figure)
     buffer = io.BytesIO()
     canvas.print_png(buffer)
@@ -202,10 +208,15 @@ def png_bytes(figure: Figure) -> bytes:
 
 
 class GoalFigures:
-    """Draws a run's goal pictures into TensorBoard (``writer``, optional) and ``RUN_DIR/figures/``."""
+    """Draws a run's goal pictures into TensorBoard (optional) and ``RUN_DIR/figures/``.
+
+    ``writer`` gives the TensorBoard writer when a figure is drawn (None: none), so that a
+    writer opened on first use (:attr:`mtasp.run.metrics.MetricsLog.writer`) is opened late.
+    """
 
     def __init__(
-        self, task: GoalTask, run_dir: str | Path, writer: Any = None, recent_goals: int = 200
+        self, task: GoalTask, run_dir: str | Path, writer: Callable[[], Any] = lambda: None,
+        recent_goals: int = 200
     ) -> None:
         self.space = goal_space(task)
         self.task_name = task.spec.name
@@ -241,14 +252,14 @@ class GoalFigures:
             "coverage": coverage_figure(self.space, every, coverage, title),
         }
         self.folder.mkdir(parents=True, exist_ok=True)
-        paths = []
+        paths, writer = [], self.writer()
         for name, figure in figures.items():
             path = self.folder / f"{name}-{episode:05d}.png"
             atomic_write(path, png_bytes(figure), durable=False)
             paths.append(path)
-            if self.writer is not None:
-                self.writer.add_figure(f"figures/{name}", figure, episode, close=False)
-        if self.writer is not None:
-            self.writer.flush()
+            if writer is not None:
+                writer.add_figure(f"figures/{name}", figure, episode, close=False)
+        if writer is not None:
+            writer.flush()
         self.latest = paths
         return paths

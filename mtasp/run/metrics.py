@@ -67,11 +67,8 @@ class MetricsLog:
         self.run_dir = Path(run_dir)
         self.tracker = tracker
         self.rows: dict[str, list[dict[str, float | int | str]]] = {table: [] for table in TABLES}
+        self._tensorboard, self._purge_step = tensorboard, purge_step
         self._writer: SummaryWriter | None = None
-        if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=purge_step)
 
     def restore(self, rows: dict[str, list[dict[str, float | int | str]]]) -> None:
         """Start from these rows (a resumed run's kept ones) and rewrite each table with them."""
@@ -87,18 +84,26 @@ class MetricsLog:
             raise KeyError(f"unknown metrics table '{table}'; tables: {', '.join(TABLES)}")
         self.rows[table].append(dict(row))
         self._write_csv(table)
-        if self._writer is not None:
+        if (writer := self.writer) is not None:
             step = int(row["episode"])
             for key, value in row.items():
                 if key != "episode" and isinstance(value, int | float) and math.isfinite(value):
-                    self._writer.add_scalar(f"{table}/{key}", value, step)
-            self._writer.flush()
+                    writer.add_scalar(f"{table}/{key}", value, step)
+            writer.flush()
         if self.tracker is not None:
             self.tracker.log_metrics(table, row)
 
     @property
     def writer(self) -> SummaryWriter | None:
-        """The TensorBoard writer (None without TensorBoard): the goal figures go there too."""
+        """The TensorBoard writer (None without TensorBoard, or once closed): the goal figures go there too.
+
+        Opened on first use: importing TensorBoard takes a few tenths of a second, which a
+        trainer's start does not wait for (it opens the writer while the first trials run).
+        """
+        if self._writer is None and self._tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self._purge_step)
         return self._writer
 
     def _write_csv(self, table: str) -> None:
@@ -111,6 +116,7 @@ class MetricsLog:
         atomic_write(self.run_dir / f"{table}.csv", text.getvalue().encode("utf-8"), durable=False)
 
     def close(self) -> None:
+        self._tensorboard = False  # no writer after this
         if self._writer is not None:
             self._writer.close()
             self._writer = None

@@ -21,6 +21,12 @@ def _series(rows: list[dict[str, str]], key: str) -> tuple[list[float], list[flo
     return [x for x, _ in points], [y for _, y in points]
 
 
+def import_plotting() -> None:
+    """Import what drawing a figure needs (about half a second), e.g. while a trainer waits for trials."""
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
+
+
 def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     """Draw the run's success and coverage curves; return the PNG's path.
 

@@ -25,16 +25,24 @@ import asyncio
 import logging
 import os
 import sys
+import threading
 import time
 from collections.abc import Awaitable, Callable, Coroutine
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, TypeVar
+from typing import Any, NoReturn, TypeVar
 
 import cogment
 import cogment.context as cogment_context
 import grpc
 
-from mtasp.embedded.serving import SERVER_OPTIONS, add_health, add_port, bind_host, wait_for_stop_signal
+from mtasp.embedded.serving import (
+    PROBE_CHANNEL_OPTIONS,
+    SERVER_OPTIONS,
+    add_health,
+    add_port,
+    bind_host,
+    wait_for_stop_signal,
+)
 from mtasp.errors import UserError
 from mtasp.sdk.requirement import COGMENT_VERSION, INSTALL_COMMAND
 
@@ -144,6 +152,24 @@ def run_service(name: str, serving: Coroutine[Any, Any, None]) -> int:
     return 0
 
 
+def exit_service(code: int) -> NoReturn:
+    """End a service process that has stopped cleanly, without the interpreter's teardown.
+
+    With torch loaded, Python's teardown (freeing every module; torch's and dynamo's exit
+    handlers) takes 0.5-1 s, most of a stop tier's time (``RUN/timings.json``). By the time a
+    service's ``main`` returns, everything it writes is closed and synced (the trainer's results,
+    TensorBoard, a tracker's run), so what is left is done here: the worker threads finish
+    (joined, as the interpreter's exit would), the logs and the standard streams are flushed.
+    """
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 class Offload:
     """A thread pool for blocking calls made from async Cogment implementations."""
 
@@ -185,7 +211,8 @@ async def check_reachable(url: str, what: str, timeout_s: float = 10.0) -> None:
         url, what = directory, f"directory (to discover the {what})"
     if not url.startswith("grpc://"):
         raise UserError(f"{what} endpoint {url!r}: expected grpc://host:port")
-    async with grpc.aio.insecure_channel(url.removeprefix("grpc://")) as channel:
+    address = url.removeprefix("grpc://")
+    async with grpc.aio.insecure_channel(address, options=PROBE_CHANNEL_OPTIONS) as channel:
         try:
             await asyncio.wait_for(channel.channel_ready(), timeout_s)
         except TimeoutError:

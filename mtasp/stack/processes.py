@@ -47,7 +47,7 @@ import grpc
 
 from mtasp.atomic import atomic_write
 from mtasp.config.run import RunConfig
-from mtasp.embedded.serving import RESERVED_FD_ENV
+from mtasp.embedded.serving import PROBE_CHANNEL_OPTIONS, RESERVED_FD_ENV
 from mtasp.errors import ERROR_FD_VARIABLE, UserError
 from mtasp.stack.discovery import DISCOVER, wait_registered
 from mtasp.stack.official import official_services
@@ -228,9 +228,17 @@ class Stack:
                      ("model_registry", "orchestrator", "environment", "actors", "datalog")}
         self.directory = config.services.directory  # with services.discover; empty: started here
         self.timings = StackTimings()
+        self._spawned: list[str] = []  # the services spawn() started (not the directory)
+        self.ready = False  # every service spawn() started accepts connections (wait_ready)
 
     def start(self) -> dict[str, str]:
-        """Start the missing services, all at once, and wait until each accepts connections.
+        """:meth:`spawn` the missing services, then :meth:`wait_ready`; the launcher's endpoints."""
+        urls = self.spawn()
+        self.wait_ready()
+        return urls
+
+    def spawn(self) -> dict[str, str]:
+        """Start the missing services, all at once; the launcher's endpoints (:meth:`launcher_endpoints`).
 
         Every port is chosen first, so each service is told its peers' endpoints up front;
         the services that need the registry (actors, trainer) wait for it themselves.
@@ -239,18 +247,13 @@ class Stack:
         ports = {name: reserve_port(self.host) for name, url in self.urls.items() if not url}
         for name, reservation in ports.items():
             self.urls[name] = f"grpc://{self.host}:{reservation.port}"
+        self._spawned = list(ports)
         try:
             if self.config.services.discover and not self.directory:
                 self._start_directory()
             for name, reservation in ports.items():
                 self._spawn(name, self._argv(name, reservation.port), self._handed(name, reservation))
             self._write_services_file()
-            for service in self.processes:
-                self._wait_ready(service, service.url.removeprefix("grpc://"))
-                self.timings.ready_s[service.name] = time.time() - self.timings.spawned_at
-            if self.config.services.discover:
-                wait_registered(self.directory, list(ports), self.config.services.startup_timeout_s)
-            self.timings.ready_s["all"] = time.time() - self.timings.spawned_at
         except BaseException:
             self.stop()
             raise
@@ -258,6 +261,21 @@ class Stack:
             for reservation in ports.values():
                 reservation.close()  # idempotent: the started services hold their own copies
         return self.launcher_endpoints()
+
+    def wait_ready(self) -> None:
+        """Wait until every service :meth:`spawn` started accepts connections (and, with
+        ``services.discover``, is in the directory); a service that does not stops them all."""
+        try:
+            for service in self.processes:
+                self._wait_ready(service, service.url.removeprefix("grpc://"))
+                self.timings.ready_s[service.name] = time.time() - self.timings.spawned_at
+            if self.config.services.discover:
+                wait_registered(self.directory, self._spawned, self.config.services.startup_timeout_s)
+            self.timings.ready_s["all"] = time.time() - self.timings.spawned_at
+            self.ready = True
+        except BaseException:
+            self.stop()
+            raise
 
     def _handed(self, name: str, reservation: PortReservation) -> PortReservation | None:
         """The reservation to hand over; none for the official executable, which binds the port
@@ -384,7 +402,7 @@ class Stack:
     def _wait_ready(self, service: ServiceProcess, address: str) -> None:
         timeout = self.config.services.startup_timeout_s
         deadline = time.monotonic() + timeout
-        with grpc.insecure_channel(address) as channel:
+        with grpc.insecure_channel(address, options=PROBE_CHANNEL_OPTIONS) as channel:
             ready = grpc.channel_ready_future(channel)
             while True:
                 try:

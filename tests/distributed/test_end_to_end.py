@@ -107,6 +107,23 @@ def test_the_trainer_received_every_trial_and_sample_the_launcher_started(finish
 
 
 @pytest.mark.slow
+def test_the_run_records_its_start_up_and_stop(finished_run: Path):
+    """``timings.json``: the services' readiness in start order, the first trial, the stop's
+    tiers with the trainer first (``benchmarks/startup.py`` reads it)."""
+    timings = json.loads((finished_run / "timings.json").read_text())
+    ready = timings["ready_by_service_s"]
+    assert list(ready) == ["model_registry", "orchestrator", "environment", "actors", "datalog"]
+    assert min(ready.values()) > 0
+    assert list(ready.values()) == sorted(ready.values())
+    assert timings["services_ready_s"] == ready["datalog"]
+    # The launcher starts beside the services and finds them ready by itself, so its first trial
+    # may come before the stack's own (polled) readiness checks are through.
+    assert 0 < timings["first_trial_s"] < 120
+    assert list(timings["stop_tiers_s"]) == ["datalog", "environment+actors", "model_registry+orchestrator"]
+    assert timings["stop_s"] == pytest.approx(sum(timings["stop_tiers_s"].values()), abs=0.01)
+
+
+@pytest.mark.slow
 def test_actors_follow_the_published_weights_and_versions_advance(finished_run: Path):
     trained = json.loads((finished_run / "trainer_stats.json").read_text())
     learner = trained["learner_versions"]

@@ -66,3 +66,17 @@ def test_an_unreachable_model_registry_is_named(tmp_path: Path):
 def test_eval_and_plot_of_a_folder_that_is_not_a_run(tmp_path: Path, capsys):
     assert_one_line_error(cli(capsys, "eval", str(tmp_path)), "not a run folder")
     assert_one_line_error(cli(capsys, "plot", str(tmp_path)), "no eval.csv or metrics.csv")
+
+
+def test_services_not_ready_in_time_stop_the_run_naming_one_and_the_launcher_with_them(tmp_path: Path):
+    """The launcher starts while the services start; when one does not get ready within
+    ``services.startup_timeout_s``, the run ends with that service's error, not the launcher's."""
+    run_dir = tmp_path / "run"
+    result = run("-m", "mtasp", "train", "--preset", "fetch-reach-quick", "--run-dir", str(run_dir),
+                 "--no-progress", "--set", "services.startup_timeout_s=0.05")
+    assert result.returncode == 2, result.stderr
+    assert "did not accept connections" in result.stderr, result.stderr
+    assert "within 0 s" in result.stderr
+    assert "launcher: error" not in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (run_dir / "launcher_stats.json").exists()  # stopped before it ran a trial

@@ -71,6 +71,30 @@ def test_a_checkpoint_restores_weights_optimisers_replay_and_rngs_exactly(tmp_pa
             "weights/teacher-1.safetensors"} <= set(manifest["files"])
 
 
+def test_a_checkpoint_before_any_update_saves_no_optimisers_and_resumes_exactly(tmp_path: Path):
+    """A fresh trainer's episode-0 checkpoint builds no optimiser (their first one imports
+    torch._dynamo, a second of start-up); resumed from it, the updates are the uninterrupted ones."""
+    config = _config()
+    original = MTASPLearner(task_spec(config.task), config.algorithm())
+    _add_random_transitions(original, 40, np.random.default_rng(0))
+    save_checkpoint(tmp_path, original, TrainerState(), buffer_tail=1000)
+    assert not any(agent.td3.optimizers_built for agent in original.agents.values())
+    document = json.loads((tmp_path / "checkpoint" / "state.json").read_text())
+    assert {name: saved["optimizers"] for name, saved in document["agents"].items()} == dict.fromkeys(
+        original.agent_names)
+    restored = MTASPLearner(task_spec(config.task), config.algorithm(), seed=1)  # other initial weights
+    load_checkpoint(tmp_path, restored)
+    assert not any(agent.td3.optimizers_built for agent in restored.agents.values())
+    for _ in range(2):
+        assert restored.update() == original.update()
+    for agent in original.agent_names:
+        assert same_safetensors(restored.policy_bytes(agent), original.policy_bytes(agent))
+    # Once stepped, the optimisers are saved and restored as before.
+    save_checkpoint(tmp_path, original, TrainerState(episode=1), buffer_tail=1000)
+    document = json.loads((tmp_path / "checkpoint" / "state.json").read_text())
+    assert all(saved["optimizers"] is not None for saved in document["agents"].values())
+
+
 def test_a_bounded_replay_checkpoint_keeps_the_newest_transitions(tmp_path: Path):
     config = _config()
     original = _filled_learner(config)

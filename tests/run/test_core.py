@@ -94,6 +94,31 @@ class Harness:
             await self.core.record(eval_record(plan, self.versions["student"]))
 
 
+def test_the_initial_weights_go_out_before_the_optimisers_are_built_and_those_follow_at_once(tmp_path: Path):
+    """The first trials wait for the initial weights: their publish does not wait for the
+    optimisers (the first one imports torch._dynamo, a second of start-up); the trainer builds
+    them right after, while the first trials run."""
+    built_at_publish = []
+
+    class Watching(Published):
+        async def __call__(self, weights, announcement: Announcement) -> None:
+            built_at_publish.append([a.td3.optimizers_built for a in run.core.learner.agents.values()])
+            await super().__call__(weights, announcement)
+
+    async def main():
+        await run.start()
+        await run.core.warmed_up
+        built = [a.td3.optimizers_built for a in run.core.learner.agents.values()]
+        await run.core.close()
+        return built
+
+    run = Harness(tmp_path)
+    run.published = run.core.publish = Watching()
+    built = asyncio.run(asyncio.wait_for(main(), 60))
+    assert built_at_publish == [[False] * len(run.core.learner.agents)]
+    assert built == [True] * len(run.core.learner.agents)
+
+
 def test_the_policy_lag_counts_from_the_published_weights_not_the_learners_live_versions(tmp_path: Path):
     # An evaluation trial of episode 0 ends while episode 0's update runs on the learner
     # thread: the learner's versions are already bumped, but nothing new is published yet.

@@ -19,7 +19,7 @@ def random_goals(task, count: int, seed: int) -> np.ndarray:
 
 
 def draw_two_rounds(task, run_dir, writer=None) -> GoalFigures:
-    figures = GoalFigures(task, run_dir, writer, recent_goals=5)
+    figures = GoalFigures(task, run_dir, lambda: writer, recent_goals=5)
     teacher_goals = {k: list(random_goals(task, 12, seed=k)) for k in range(2)}
     eval_goals = random_goals(task, 10, seed=9)
     for episode in (2, 4):
