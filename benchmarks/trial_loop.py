@@ -7,7 +7,10 @@ Measures, side by side in one run, with tiny payloads (a few bytes per observati
   3. the aggregate rate of 8 concurrent trials through the orchestrator.
 Each process is separate (orchestrator, SDK env+actor app, this driver), as in production.
 
-Usage: .venv/bin/python benchmarks/trial_loop.py [--steps 2000] [--trials 8] [--json FILE]
+The three alternate in rounds (``--rounds``), so that load from other processes falls on all
+three alike.
+
+Usage: .venv/bin/python benchmarks/trial_loop.py [--steps 2000] [--trials 8] [--rounds 4] [--json FILE]
 """
 
 from __future__ import annotations
@@ -143,23 +146,40 @@ class CpuMeter:
 
 async def measure(args: argparse.Namespace, orchestrator: str, app: str,
                   pids: dict[str, int]) -> dict[str, float]:
+    """(1), (2) and (3) in ``args.rounds`` alternating rounds (so that a change of load between
+    them falls on all three alike); rates and CPU per tick over all rounds, and each round's."""
     await through_orchestrator(orchestrator, app, 50, 1)  # warm up channels and imports
     await direct_stream(app, 50)
+    steps = max(args.steps // args.rounds, 1)
+    ticks = {"one": steps + 1, "direct": steps + 1, "many": args.trials * (steps // 2 + 1)}
+    seconds = dict.fromkeys(ticks, 0.0)
+    cpu_ms = {f"{name}_{case}": 0.0 for name in pids for case in ("one", "many")}
+    rounds = []
     cpu = CpuMeter(pids)
-    one = await through_orchestrator(orchestrator, app, args.steps, 1)
-    cpu_one = cpu.per_tick_ms(args.steps + 1)
-    direct = await direct_stream(app, args.steps)
-    cpu.per_tick_ms(1)
-    many = await through_orchestrator(orchestrator, app, args.steps // 2, args.trials)
-    cpu_many = cpu.per_tick_ms(args.trials * (args.steps // 2 + 1))
-    figures = {"orchestrator_ticks_per_s": one, "direct_stream_ticks_per_s": direct,
-               "orchestrator_cost_per_tick_vs_direct": direct / one,
-               f"concurrent_{args.trials}_ticks_per_s": many,
-               f"concurrent_{args.trials}_speedup_vs_one": many / one,
-               "cpu_count": psutil.cpu_count(), "load_average_1min": psutil.getloadavg()[0]}
+    for _ in range(args.rounds):
+        one = await through_orchestrator(orchestrator, app, steps, 1)
+        used_one = cpu.per_tick_ms(ticks["one"])
+        direct = await direct_stream(app, steps)
+        cpu.per_tick_ms(1)
+        many = await through_orchestrator(orchestrator, app, steps // 2, args.trials)
+        used_many = cpu.per_tick_ms(ticks["many"])
+        for case, rate in (("one", one), ("direct", direct), ("many", many)):
+            seconds[case] += ticks[case] / rate
+        for name in pids:
+            cpu_ms[f"{name}_one"] += used_one[name] / args.rounds
+            cpu_ms[f"{name}_many"] += used_many[name] / args.rounds
+        rounds.append({"cost_per_tick_vs_direct": round(direct / one, 3),
+                       "orchestrator_cpu_ms_per_tick_concurrent": round(used_many["orchestrator"], 3)})
+    one, direct, many = (args.rounds * ticks[case] / seconds[case] for case in ("one", "direct", "many"))
+    figures: dict = {"orchestrator_ticks_per_s": one, "direct_stream_ticks_per_s": direct,
+                     "orchestrator_cost_per_tick_vs_direct": direct / one,
+                     f"concurrent_{args.trials}_ticks_per_s": many,
+                     f"concurrent_{args.trials}_speedup_vs_one": many / one,
+                     "cpu_count": psutil.cpu_count(), "load_average_1min": psutil.getloadavg()[0],
+                     "rounds": rounds}
     for name in pids:
-        figures[f"cpu_ms_per_tick_{name}_one_trial"] = cpu_one[name]
-        figures[f"cpu_ms_per_tick_{name}_concurrent"] = cpu_many[name]
+        figures[f"cpu_ms_per_tick_{name}_one_trial"] = cpu_ms[f"{name}_one"]
+        figures[f"cpu_ms_per_tick_{name}_concurrent"] = cpu_ms[f"{name}_many"]
     return figures
 
 
@@ -167,10 +187,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000, help="ticks per trial for (1) and (2)")
     parser.add_argument("--trials", type=int, default=8, help="concurrent trials for (3)")
+    parser.add_argument("--rounds", type=int, default=4,
+                        help="alternating rounds of (1), (2) and (3), each with STEPS / ROUNDS ticks")
     parser.add_argument("--json", type=Path, help="write the figures to this file")
     parser.add_argument("--profile", type=Path, help="run the orchestrator under cProfile, stats to FILE")
     parser.add_argument("--serve-app", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.rounds < 1 or args.steps < args.rounds:
+        parser.error("--rounds must be >= 1 and at most --steps")
     if args.serve_app:
         asyncio.run(serve_app(args.serve_app))
         return 0
@@ -208,6 +232,9 @@ def main() -> int:
         + f"; {figures['cpu_count']} CPUs, load average {figures['load_average_1min']:.1f}")
     print(f"    orchestrator CPU per tick, {args.trials} concurrent trials: "
           f"{figures['cpu_ms_per_tick_orchestrator_concurrent']:.2f} ms (target <= {CPU_TARGET_MS} ms)")
+    print("    each round, cost per tick / orchestrator CPU ms per tick at 8 trials: " + ", ".join(
+        f"{r['cost_per_tick_vs_direct']:.2f}x / {r['orchestrator_cpu_ms_per_tick_concurrent']:.2f}"
+        for r in figures["rounds"]))
     write_json(args.json, figures)
     return 0
 
