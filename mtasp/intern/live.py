@@ -266,6 +266,9 @@ class LiveIntern:
         controller = context.get_controller(cogment.Endpoint(run.orchestrator))
         run.out_dir.mkdir(parents=True, exist_ok=True)
         self._eval_rows_seen = len(_student_evals(run.run_dir))
+        # Built now, while the first trials are found (their first one imports torch._dynamo,
+        # a second or more), rather than in the first update round (TD3.optimizers).
+        warm_up = asyncio.ensure_future(self.learner.thread(self.learner.learner.build_optimizers))
         watch = asyncio.create_task(self._watch(context, controller))
         try:
             await self.hold_lease(watch)
@@ -274,7 +277,7 @@ class LiveIntern:
             watch.cancel()
             for task in list(self._joins):
                 task.cancel()
-            await asyncio.gather(watch, *self._joins, return_exceptions=True)
+            await asyncio.gather(watch, warm_up, *self._joins, return_exceptions=True)
             await self._finish()
         return self.stats
 

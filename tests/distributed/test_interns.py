@@ -89,9 +89,11 @@ def test_an_offline_intern_trained_from_recorded_goals_beats_an_untrained_one(tm
 # --------------------------------------------------------------------------- the live intern
 
 
-# QUICK's N = 2, m = 2, 3 evaluation trials; evaluations after 0, 10, 20, 30 and 40 episodes. Episodes take
-# well under a second here: 40 leave the intern time to start, attach, learn, die and attach again.
-EPISODES, TRIALS_PER_EPISODE, EVAL_EVERY, EVAL_ROUNDS, EVAL_EPISODES = 40, 4, 10, 5, 3
+# QUICK's N = 2, m = 2, 3 evaluation trials; evaluations every 10 episodes and after episode 0. Episodes
+# take well under a second here: 60 leave the intern time to start, attach, learn, die and attach again
+# on a loaded machine (with 40, the run sometimes ended first there, its interns starting in 10 s).
+EPISODES, TRIALS_PER_EPISODE, EVAL_EVERY, EVAL_EPISODES = 60, 4, 10, 3
+EVAL_ROUNDS = EPISODES // EVAL_EVERY + 1
 
 
 def _json(path: Path) -> dict:
