@@ -152,6 +152,9 @@ def run_service(name: str, serving: Coroutine[Any, Any, None]) -> int:
     return 0
 
 
+THREAD_JOIN_S = 5.0  # how long exit_service waits for each worker thread before the slow exit
+
+
 def exit_service(code: int) -> NoReturn:
     """End a service process that has stopped cleanly, without the interpreter's teardown.
 
@@ -160,10 +163,15 @@ def exit_service(code: int) -> NoReturn:
     service's ``main`` returns, everything it writes is closed and synced (the trainer's results,
     TensorBoard, a tracker's run), so what is left is done here: the worker threads finish
     (joined, as the interpreter's exit would), the logs and the standard streams are flushed.
+    A thread still alive after :data:`THREAD_JOIN_S` gets the interpreter's own exit instead.
     """
     for thread in threading.enumerate():
         if thread is not threading.current_thread() and not thread.daemon:
-            thread.join()
+            thread.join(THREAD_JOIN_S)
+            if thread.is_alive():
+                # Busy, or the idle worker of a thread pool never shut down (only the interpreter's
+                # exit wakes those): its exit joins them properly, however long that takes.
+                sys.exit(code)
     logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()
