@@ -182,8 +182,7 @@ class ServiceProcess:
         except BlockingIOError:
             return ""
         finally:
-            os.close(self.error_pipe)
-            self.error_pipe = None
+            self.close_error_pipe()
 
     def log_tail(self, lines: int = 15) -> str:
         try:
@@ -228,7 +227,6 @@ class Stack:
                      ("model_registry", "orchestrator", "environment", "actors", "datalog")}
         self.directory = config.services.directory  # with services.discover; empty: started here
         self.timings = StackTimings()
-        self._spawned: list[str] = []  # the services spawn() started (not the directory)
         self.ready = False  # every service spawn() started accepts connections (wait_ready)
 
     def start(self) -> dict[str, str]:
@@ -247,7 +245,6 @@ class Stack:
         ports = {name: reserve_port(self.host) for name, url in self.urls.items() if not url}
         for name, reservation in ports.items():
             self.urls[name] = f"grpc://{self.host}:{reservation.port}"
-        self._spawned = list(ports)
         try:
             if self.config.services.discover and not self.directory:
                 self._start_directory()
@@ -268,10 +265,11 @@ class Stack:
         try:
             for service in self.processes:
                 self._wait_ready(service, service.url.removeprefix("grpc://"))
-                self.timings.ready_s[service.name] = time.time() - self.timings.spawned_at
+                self.timings.ready_by_service_s[service.name] = time.time() - self.timings.spawned_at
             if self.config.services.discover:
-                wait_registered(self.directory, self._spawned, self.config.services.startup_timeout_s)
-            self.timings.ready_s["all"] = time.time() - self.timings.spawned_at
+                spawned = [s.name for s in self.processes if s.name != "directory"]
+                wait_registered(self.directory, spawned, self.config.services.startup_timeout_s)
+            self.timings.ready_s = time.time() - self.timings.spawned_at
             self.ready = True
         except BaseException:
             self.stop()
@@ -442,10 +440,15 @@ class StackTimings:
     """How long the services took to start and to stop (``RUN/timings.json``, :func:`write_timings`)."""
 
     spawned_at: float = 0.0   # Unix time the first service was spawned
+    ready_s: float = 0.0      # until every service spawned here accepted connections
     # service -> until it accepted connections (checked in start order, so a service checked
-    # after a slower one reads that one's time); "all": every service spawned here
-    ready_s: dict[str, float] = field(default_factory=dict)
+    # after a slower one reads that one's time)
+    ready_by_service_s: dict[str, float] = field(default_factory=dict)
     stop_s: dict[str, float] = field(default_factory=dict)  # each tier's stop, in stop order
+
+
+def _rounded(seconds: dict[str, float]) -> dict[str, float]:
+    return {name: round(took, 3) for name, took in seconds.items()}
 
 
 def write_timings(run_dir: Path, timings: StackTimings, first_trial_at: float) -> None:
@@ -455,11 +458,10 @@ def write_timings(run_dir: Path, timings: StackTimings, first_trial_at: float) -
     reads across processes: from spawning the services to the first trial the orchestrator started.
     """
     first_trial_s = round(first_trial_at - timings.spawned_at, 3) if first_trial_at else None
-    document = {"services_ready_s": round(timings.ready_s.get("all", 0.0), 3), "first_trial_s": first_trial_s,
+    document = {"services_ready_s": round(timings.ready_s, 3), "first_trial_s": first_trial_s,
                 "stop_s": round(sum(timings.stop_s.values()), 3),
-                "ready_by_service_s": {name: round(took, 3) for name, took in timings.ready_s.items()
-                                       if name != "all"},
-                "stop_tiers_s": {name: round(took, 3) for name, took in timings.stop_s.items()}}
+                "ready_by_service_s": _rounded(timings.ready_by_service_s),
+                "stop_tiers_s": _rounded(timings.stop_s)}
     atomic_write(run_dir / TIMINGS_FILE, (json.dumps(document, indent=2) + "\n").encode())
 
 
