@@ -106,8 +106,9 @@ def add_health(server: grpc.aio.Server, services: Iterable[str] = ()) -> None:
 
 
 class StopSignal:
-    """SIGINT/SIGTERM as an event. Install it *before* reporting readiness, so that a signal
-    sent right after the readiness line stops the service cleanly instead of killing it."""
+    """SIGINT/SIGTERM as an event. Install it *before* the server's first ``add_port``: gRPC
+    listens from that call on, so a client that sees the port open may signal at once, and a
+    signal before the handlers would kill the service instead of stopping it."""
 
     def __init__(self) -> None:
         self._event = asyncio.Event()
@@ -116,11 +117,16 @@ class StopSignal:
             self._loop.add_signal_handler(sig, self._event.set)
 
     async def wait(self) -> None:
+        """Return at the first SIGINT/SIGTERM; the default handlers are back afterwards."""
         try:
             await self._event.wait()
         finally:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._loop.remove_signal_handler(sig)
+            self.remove()
+
+    def remove(self) -> None:
+        """Give SIGINT/SIGTERM back to their default handlers (again: a no-op)."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._loop.remove_signal_handler(sig)
 
 
 async def wait_for_stop_signal() -> None:
@@ -128,16 +134,15 @@ async def wait_for_stop_signal() -> None:
     await StopSignal().wait()
 
 
-async def serve_until_signal(server: grpc.aio.Server,
+async def serve_until_signal(server: grpc.aio.Server, stop: StopSignal,
                              on_stop: Callable[[], Awaitable[None]] | None = None,
                              grace_s: float = 2.0,
                              on_started: Callable[[], None] | None = None) -> None:
-    """Start ``server``, wait for SIGINT/SIGTERM, run ``on_stop``, then stop the server.
+    """Start ``server``, wait for ``stop`` (SIGINT/SIGTERM), run ``on_stop``, then stop the server.
 
-    ``on_started`` runs once the server accepts calls and the signal handlers are in place
-    (e.g. to report readiness).
+    ``stop`` was installed before the server's ports were added (see :class:`StopSignal`).
+    ``on_started`` runs once the server accepts calls (e.g. to report readiness).
     """
-    stop = StopSignal()
     await server.start()
     if on_started is not None:
         on_started()

@@ -13,7 +13,14 @@ from cogment.api import common_pb2, directory_pb2, directory_pb2_grpc
 
 from mtasp.embedded.directory import health
 from mtasp.embedded.directory.database import Database, Record, RegistrationError
-from mtasp.embedded.serving import SERVER_OPTIONS, add_health, add_port, bind_host, serve_until_signal
+from mtasp.embedded.serving import (
+    SERVER_OPTIONS,
+    StopSignal,
+    add_health,
+    add_port,
+    bind_host,
+    serve_until_signal,
+)
 
 log = logging.getLogger("mtasp.directory")
 
@@ -131,6 +138,7 @@ class DirectoryServicer(directory_pb2_grpc.DirectorySPServicer):
 async def serve(options: DirectoryOptions, on_started: Callable[[], None] | None = None) -> None:
     """Serve until SIGINT/SIGTERM, checking the registrations' health meanwhile."""
     database = Database(options.persistence_file, options.force_permanent)
+    stop = StopSignal()  # before add_port: see StopSignal
     server = grpc.aio.server(options=SERVER_OPTIONS)
     directory_pb2_grpc.add_DirectorySPServicer_to_server(DirectoryServicer(database, options), server)
     add_health(server, ("cogmentAPI.DirectorySP",))
@@ -152,4 +160,4 @@ async def serve(options: DirectoryOptions, on_started: Callable[[], None] | None
         scanner.cancel()
         database.save()
 
-    await serve_until_signal(server, on_stop=stopped, on_started=started)
+    await serve_until_signal(server, stop, on_stop=stopped, on_started=started)

@@ -7,13 +7,11 @@ registry and gRPC server together and runs them until SIGINT/SIGTERM.
 
 from __future__ import annotations
 
-import asyncio
 import base64
 import contextlib
 import errno
 import hashlib
 import logging
-import signal
 from collections.abc import AsyncIterator, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,7 +36,7 @@ from mtasp.embedded.model_registry.registry import (
     UnknownVersionError,
 )
 from mtasp.embedded.model_registry.storage import Archive, ModelInfo, VersionInfo
-from mtasp.embedded.serving import add_health, add_port, bind_host
+from mtasp.embedded.serving import StopSignal, add_health, add_port, bind_host
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -311,12 +309,8 @@ async def serve(options: RegistryOptions, directory: RegistrationOptions | None 
                              retention, options.extensions)
     await registry.open()
     server = build_server(registry, options)
+    stop = StopSignal()  # before add_port: see StopSignal
     port = add_port(server, options.port, option="--port")
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    # Handlers go in before the "listening" line, so a signal sent as soon as it is read is caught.
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
     try:
         await server.start()
         log.info("model registry listening on %s:%d (archive %s, %s; cache of %d versions, %d bytes)",
@@ -334,5 +328,4 @@ async def serve(options: RegistryOptions, directory: RegistrationOptions | None 
         registry.close()
         await server.stop(grace=2.0)
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.remove_signal_handler(sig)
+        stop.remove()

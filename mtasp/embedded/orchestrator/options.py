@@ -25,7 +25,14 @@ from mtasp.embedded.orchestrator.lifecycle import TrialLifecycleServicer
 from mtasp.embedded.orchestrator.params import ParamsError, load_default_params
 from mtasp.embedded.orchestrator.prometheus import PrometheusMetrics
 from mtasp.embedded.orchestrator.server import COGMENT_VERSION, GRPC_OPTIONS, Orchestrator
-from mtasp.embedded.serving import SERVER_OPTIONS, add_health, add_port, bind_host, serve_until_signal
+from mtasp.embedded.serving import (
+    SERVER_OPTIONS,
+    StopSignal,
+    add_health,
+    add_port,
+    bind_host,
+    serve_until_signal,
+)
 from mtasp.embedded.status_file import StatusFile
 from mtasp.errors import UserError
 
@@ -147,6 +154,7 @@ async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParam
                                     args.mtasp_extensions)
     except ParamsError as error:
         raise UserError(f"--pre_trial_hooks: {error}") from None
+    stop = StopSignal()  # before add_port: see StopSignal
     server = grpc.aio.server(options=GRPC_OPTIONS + SERVER_OPTIONS)  # a taken port is refused, not shared
     orchestrator_pb2_grpc.add_TrialLifecycleSPServicer_to_server(TrialLifecycleServicer(orchestrator), server)
     orchestrator_pb2_grpc.add_ClientActorSPServicer_to_server(ClientActorServicer(orchestrator), server)
@@ -176,4 +184,4 @@ async def _serve(args: argparse.Namespace, default_params: common_pb2.TrialParam
         await asyncio.gather(*(registration.close() for registration in registrations))
         await orchestrator.shutdown()
 
-    await serve_until_signal(server, on_stop=stopped, on_started=started)
+    await serve_until_signal(server, stop, on_stop=stopped, on_started=started)

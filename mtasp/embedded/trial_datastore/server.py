@@ -26,6 +26,7 @@ from cogment.api import (
 from mtasp.embedded.directory.client import DirectoryError, Registration, RegistrationOptions
 from mtasp.embedded.serving import (
     SERVER_OPTIONS,
+    StopSignal,
     add_health,
     add_port,
     bind_host,
@@ -271,6 +272,7 @@ def open_store(options: DatastoreOptions) -> TrialStore:
 async def serve(options: DatastoreOptions, directory: RegistrationOptions | None = None) -> None:
     """Serve until SIGINT/SIGTERM; registered (datastore and datalog) in ``directory`` if given."""
     store = open_store(options)
+    stop = StopSignal()  # before add_port: see StopSignal
     server = grpc.aio.server(options=SERVER_OPTIONS)
     trial_datastore_pb2_grpc.add_TrialDatastoreSPServicer_to_server(TrialDatastoreServicer(store), server)
     datalog_pb2_grpc.add_DatalogSPServicer_to_server(DatalogServicer(store), server)
@@ -305,7 +307,7 @@ async def serve(options: DatastoreOptions, directory: RegistrationOptions | None
         await asyncio.gather(*(registration.close() for registration in registrations))
         store.close()
 
-    await serve_until_signal(server, on_stop=stopped, on_started=started)
+    await serve_until_signal(server, stop, on_stop=stopped, on_started=started)
 
 
 async def _register(registrations: list[Registration]) -> None:
