@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import nn
+from torch.nn.functional import linear
 
 from mtasp.config.algorithm import NetworkConfig
 from mtasp.learning.maps import network_map_shape
@@ -79,6 +80,10 @@ class RunningNormalizer(nn.Module):
         self.count.copy_(total)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.normalize(x)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` without ``nn.Module.__call__`` (see :func:`run_mlp`)."""
         if not self.enabled:
             return x
         mean, std = self.statistics(x.dtype)
@@ -148,7 +153,11 @@ class ObservationEncoder(nn.Module):
         self.size = vector_size + (config.map_features if map_channels else 0)
 
     def forward(self, vector: torch.Tensor, maps: torch.Tensor | None) -> torch.Tensor:
-        features = self.normalizer(vector)
+        return self.encode(vector, maps)
+
+    def encode(self, vector: torch.Tensor, maps: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`forward` without ``nn.Module.__call__`` (see :func:`run_mlp`)."""
+        features = self.normalizer.normalize(vector)
         if self.map_encoder is None:
             return features
         return torch.cat([features, self.map_encoder(maps)], dim=1)
@@ -162,6 +171,24 @@ def _mlp(size_in: int, hidden: tuple[int, ...], size_out: int) -> nn.Sequential:
     return nn.Sequential(*layers, nn.Linear(size_in, size_out))
 
 
+def run_mlp(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``layers(x)`` for an :func:`_mlp`, each layer's function called directly.
+
+    ``nn.Module.__call__`` checks hooks and tracing state on every call: a 64x64 TD3 update
+    makes about 50 such calls, a few percent of an update that is bound by per-call overhead
+    (``benchmarks/peers.py``). These networks never have hooks, so the result is the same bit
+    for bit. The ReLU is in place: the linear layer before it never needs its output back.
+    """
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            x = linear(x, layer.weight, layer.bias)
+        elif isinstance(layer, nn.ReLU):
+            x = torch.relu_(x)
+        else:
+            raise TypeError(f"run_mlp runs Linear and ReLU layers, not {type(layer).__name__}")
+    return x
+
+
 class PolicyNet(nn.Module):
     """Deterministic actor: (vector, map) -> normalised action in [-1, 1]^d (tanh)."""
 
@@ -171,7 +198,7 @@ class PolicyNet(nn.Module):
         self.torso = _mlp(self.encoder.size, config.hidden_sizes, spec.action.size)
 
     def forward(self, vector: torch.Tensor, maps: torch.Tensor | None = None) -> torch.Tensor:
-        return torch.tanh(self.torso(self.encoder(vector, maps)))
+        return torch.tanh(run_mlp(self.torso, self.encoder.encode(vector, maps)))
 
 
 class CriticNet(nn.Module):
@@ -191,12 +218,12 @@ class CriticNet(nn.Module):
 
     def forward(self, vector: torch.Tensor, maps: torch.Tensor | None,
                 action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = torch.cat([self.encoder(vector, maps), action], dim=1)
-        return self.q1(x).squeeze(1), self.q2(x).squeeze(1)
+        x = torch.cat([self.encoder.encode(vector, maps), action], dim=1)
+        return run_mlp(self.q1, x).squeeze(1), run_mlp(self.q2, x).squeeze(1)
 
     def q1_only(self, vector: torch.Tensor, maps: torch.Tensor | None, action: torch.Tensor) -> torch.Tensor:
         """Q1 alone (the actor loss needs no Q2): ``[B]``."""
-        return self.q1(torch.cat([self.encoder(vector, maps), action], dim=1)).squeeze(1)
+        return run_mlp(self.q1, torch.cat([self.encoder.encode(vector, maps), action], dim=1)).squeeze(1)
 
 
 def make_networks(spec: TaskSpec, role: str, config: NetworkConfig) -> tuple[PolicyNet, CriticNet]:

@@ -101,12 +101,70 @@ def _tensors(values: Iterable[torch.Tensor]) -> list[torch.Tensor]:
     return list(values)
 
 
-def _step(optimizer: torch.optim.Optimizer, params: list[torch.Tensor], loss: torch.Tensor) -> None:
-    """One optimiser step on ``loss``'s gradients for ``params`` alone (no ``zero_grad`` walk)."""
-    grads = torch.autograd.grad(loss, params)
-    for param, grad in zip(params, grads, strict=True):
-        param.grad = grad
-    optimizer.step()
+class AdamStep:
+    """``optimizer.step()`` of a plain Adam, on gradients given rather than read from ``.grad``.
+
+    ``torch.optim.Adam.step`` walks its parameter groups, gathers the state lists, groups
+    the tensors by device and opens a profiler range on every call, and its step counters
+    are one tensor per parameter, each incremented: 140 us a step here against 20 us for
+    the fused kernel itself, in a 64x64 update of about 2.8 ms. The first step goes through
+    ``step()`` (so the state is created exactly as torch creates it); after it, this calls
+    the same fused kernel on the state's own tensors, gathered once, with the step counters
+    made views of one tensor that a single ``add_`` advances. The optimiser's state stays the
+    source of truth (checkpoints read and load it): whenever its tensors are not the ones
+    gathered (a ``load_state_dict``), they are gathered again. Bit for bit ``step()``'s
+    result (``tests/learning/test_td3.py``).
+    """
+
+    def __init__(self, optimizer: torch.optim.Adam, params: list[torch.Tensor]) -> None:
+        self.optimizer, self.params = optimizer, params
+        group = optimizer.param_groups[0]
+        self._fused = bool(group["fused"]) and len(optimizer.param_groups) == 1 and not (
+            group["amsgrad"] or group["maximize"] or group["weight_decay"] or group["differentiable"]
+            or isinstance(group["lr"], torch.Tensor))
+        self._state: tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]] | None = None
+        self._counter: torch.Tensor | None = None
+
+    def __call__(self, grads: tuple[torch.Tensor, ...]) -> None:
+        state = self._gathered() if self._fused else None
+        if state is None:
+            self._through_torch(grads)
+            return
+        exp_avgs, exp_avg_sqs, steps = state
+        assert self._counter is not None
+        self._counter.add_(1)
+        group = self.optimizer.param_groups[0]
+        beta1, beta2 = group["betas"]
+        torch._fused_adam_(self.params, list(grads), exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
+                           lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
+                           maximize=False)
+
+    def _through_torch(self, grads: tuple[torch.Tensor, ...]) -> None:
+        for param, grad in zip(self.params, grads, strict=True):
+            param.grad = grad
+        self.optimizer.step()
+        for param in self.params:
+            param.grad = None
+
+    def _gathered(self) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]] | None:
+        """The state lists, gathered again if the optimiser's state is not theirs; None before a first step."""
+        states = self.optimizer.state
+        if self._state is not None and all(
+                states[p].get("exp_avg") is m and states[p].get("step") is s
+                for p, m, s in zip(self.params, self._state[0], self._state[2], strict=True)):
+            return self._state
+        if any(p not in states for p in self.params):
+            return None
+        steps = torch.stack([states[p]["step"].detach() for p in self.params])
+        if bool((steps != steps[0]).any()):  # never after our own steps, which advance all together
+            return None
+        self._counter = steps
+        views = list(steps.unbind())
+        for param, view in zip(self.params, views, strict=True):
+            states[param]["step"] = view
+        self._state = ([states[p]["exp_avg"] for p in self.params], [states[p]["exp_avg_sq"] for p in self.params],
+                       views)
+        return self._state
 
 
 class TD3:
@@ -129,6 +187,7 @@ class TD3:
                        for t, o in ((self.policy_target, policy), (self.critic_target, critic))]
         self._policy_params = _tensors(policy.parameters())
         self._critic_params = _tensors(critic.parameters())
+        self._steps: tuple[AdamStep, AdamStep] | None = None  # see optimizers()
         self.updates = 0          # critic updates so far
         self.actor_updates = 0
 
@@ -145,7 +204,14 @@ class TD3:
             self._optimizers = (
                 torch.optim.Adam(self._policy_params, lr=self.config.actor_lr, fused=self._fused),
                 torch.optim.Adam(self._critic_params, lr=self.config.critic_lr, fused=self._fused))
+            self._steps = (AdamStep(self._optimizers[0], self._policy_params),
+                           AdamStep(self._optimizers[1], self._critic_params))
         return self._optimizers
+
+    def _adam_steps(self) -> tuple[AdamStep, AdamStep]:
+        self.optimizers()
+        assert self._steps is not None
+        return self._steps
 
     @property
     def optimizers_built(self) -> bool:
@@ -190,7 +256,7 @@ class TD3:
                                torch.minimum(q1_next, q2_next), c.discount)
         q1, q2 = self.critic(batch.vector, batch.maps, batch.action)
         loss = mse_loss(q1, target) + mse_loss(q2, target)
-        _step(self.critic_optimizer, self._critic_params, loss)
+        self._adam_steps()[1](torch.autograd.grad(loss, self._critic_params))
         return {"critic_loss": loss.item(), "q": q1.mean().item()}
 
     def _actor_step(self, batch: TensorBatch, bc_weight: float) -> dict[str, float]:
@@ -210,6 +276,6 @@ class TD3:
             bc = bc_loss(self.policy(bc_vector, bc_maps), bc_target, bc_mask)
             loss = loss + bc_weight * bc
             metrics["bc_loss"] = float(bc.detach())
-        _step(self.policy_optimizer, self._policy_params, loss)
+        self._adam_steps()[0](torch.autograd.grad(loss, self._policy_params))
         metrics["actor_loss"] = float(loss.detach())
         return metrics

@@ -178,7 +178,9 @@ def _optimizer_state(optimizers: dict[str, torch.optim.Optimizer]) -> tuple[dict
         for index, values in saved["state"].items():
             for key, value in values.items():
                 if isinstance(value, torch.Tensor):
-                    tensors[f"{name}/{index}/{key}"] = value.detach().to("cpu").contiguous()
+                    # A copy: safetensors refuses tensors that share memory, as TD3's step counters do
+                    # (views of one tensor, AdamStep).
+                    tensors[f"{name}/{index}/{key}"] = value.detach().to("cpu").clone()
                 else:
                     scalars.setdefault(str(index), {})[key] = value
         rest[name] = {"param_groups": saved["param_groups"], "scalars": scalars}

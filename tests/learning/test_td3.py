@@ -3,13 +3,14 @@ updates, the BC term, and the action penalty."""
 
 from __future__ import annotations
 
+import copy
 import itertools
 
 import pytest
 import torch
 
 from mtasp.config import NetworkConfig, TD3Config
-from mtasp.learning.networks import make_networks
+from mtasp.learning.networks import make_networks, run_mlp
 from mtasp.learning.td3 import TD3, TensorBatch, bc_loss, smoothed_target_actions, soft_update, td_target
 from tests.learning.toy import toy_spec
 
@@ -148,3 +149,47 @@ def test_a_behaviour_cloning_term_needs_its_states_and_mask() -> None:
     assert maps is None
     assert target is batch.bc_target
     assert mask is batch.bc_mask
+
+
+def _through_torch_only(td3: TD3) -> TD3:
+    """``td3`` with every Adam step taken by ``torch.optim.Adam.step`` itself."""
+    for step in td3._adam_steps():
+        step._fused = False
+    return td3
+
+
+def _same_state(a: TD3, b: TD3) -> None:
+    for name, network in a.networks().items():
+        for (key, x), y in zip(network.state_dict().items(), b.networks()[name].state_dict().values(),
+                               strict=True):
+            assert torch.equal(x, y), f"{name}.{key}"
+    for mine, theirs in zip(a.optimizers(), b.optimizers(), strict=True):
+        for p, q in zip(mine.param_groups[0]["params"], theirs.param_groups[0]["params"], strict=True):
+            for key in ("step", "exp_avg", "exp_avg_sq"):
+                assert torch.equal(mine.state[p][key], theirs.state[q][key]), key
+
+
+def test_the_direct_adam_step_is_torch_adams_bit_for_bit_also_after_a_state_reload() -> None:
+    direct, reference = _td3(), _through_torch_only(_td3())
+    for update in range(8):
+        batch = _batch(seed=update)
+        assert direct.update(batch) == reference.update(batch)
+    _same_state(direct, reference)
+    assert direct._adam_steps()[1]._state is not None  # the direct path was the one taken
+    # A state loaded from elsewhere (a checkpoint's) replaces the tensors the direct step holds.
+    for optimizer, saved in zip(direct.optimizers(), [o.state_dict() for o in reference.optimizers()],
+                                strict=True):
+        optimizer.load_state_dict(copy.deepcopy(saved))
+    for update in range(8, 12):
+        batch = _batch(seed=update)
+        assert direct.update(batch) == reference.update(batch)
+    _same_state(direct, reference)
+    assert float(direct.critic_optimizer.state[direct._critic_params[0]]["step"]) == 12.0
+
+
+def test_an_mlp_run_layer_by_layer_equals_the_module_call() -> None:
+    policy, critic = make_networks(toy_spec(), "student", NetworkConfig(hidden_sizes=(16, 16)))
+    vector, action = torch.randn(64, 6), torch.rand(64, 2) * 2 - 1
+    x = torch.cat([critic.encoder(vector, None), action], dim=1)
+    assert torch.equal(run_mlp(critic.q1, x), critic.q1(x))
+    assert torch.equal(policy(vector), torch.tanh(policy.torso(policy.encoder(vector, None))))

@@ -152,8 +152,15 @@ def test_a_checkpoint_writes_what_was_added_since_the_last_and_links_the_rest(tm
 
 def test_a_checkpoint_written_before_replay_segments_still_resumes_exactly(tmp_path: Path):
     """``data/checkpoint-format1``: this test's learner, saved by the code of before (one replay file
-    per buffer, format 1). It loads into the same buffers, and the next update is the same."""
+    per buffer, format 1). It loads into the same buffers and weights, and resumes exactly: saved
+    again in segments and loaded, the next update is the same.
+
+    The weights were computed on another machine, whose float rounding may differ in the last bit
+    from this one's, so they are compared to this machine's own computation with a tolerance; the
+    exact comparison is between two learners on this machine."""
     import shutil
+
+    import torch
 
     config = _config(["network.hidden_sizes=[8,8]"])
     shutil.copytree(Path(__file__).parent / "data" / "checkpoint-format1", tmp_path / "checkpoint")
@@ -163,8 +170,15 @@ def test_a_checkpoint_written_before_replay_segments_still_resumes_exactly(tmp_p
     for name, agent in original.agents.items():
         np.testing.assert_array_equal(restored.agents[name].buffer.contents()["vector"],
                                       agent.buffer.contents()["vector"])
-    assert restored.update() == original.update()
-    save_checkpoint(tmp_path, restored, TrainerState(episode=3), buffer_tail=1000)  # now in segments
+        for mine, theirs in zip(restored.agents[name].td3.policy.parameters(), agent.td3.policy.parameters(),
+                                strict=True):
+            torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
+    resaved = tmp_path / "resaved"
+    save_checkpoint(resaved, restored, TrainerState(episode=2), buffer_tail=1000)  # now in segments
+    again = MTASPLearner(task_spec(config.task), config.algorithm())
+    load_checkpoint(resaved, again)
+    assert again.update() == restored.update()
+    save_checkpoint(tmp_path, restored, TrainerState(episode=3), buffer_tail=1000)
     assert (tmp_path / "checkpoint" / STUDENT_SEGMENT).is_file()
 
 
