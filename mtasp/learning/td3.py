@@ -147,7 +147,7 @@ class AdamStep:
             param.grad = None
 
     def _gathered(self) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]] | None:
-        """The state lists, gathered again if the optimiser's state is not theirs; None before a first step."""
+        """The state lists, gathered again if the optimiser's state is not theirs; None before a step."""
         states = self.optimizer.state
         if self._state is not None and all(
                 states[p].get("exp_avg") is m and states[p].get("step") is s
@@ -162,8 +162,8 @@ class AdamStep:
         views = list(steps.unbind())
         for param, view in zip(self.params, views, strict=True):
             states[param]["step"] = view
-        self._state = ([states[p]["exp_avg"] for p in self.params], [states[p]["exp_avg_sq"] for p in self.params],
-                       views)
+        self._state = ([states[p]["exp_avg"] for p in self.params],
+                       [states[p]["exp_avg_sq"] for p in self.params], views)
         return self._state
 
 

@@ -35,7 +35,7 @@ SERVER_MODULES = {
 }
 
 
-class PortTaken(OSError):
+class PortTakenError(OSError):
     pass
 
 
@@ -49,10 +49,11 @@ def test_sigterm_is_handled_before_the_first_port_is_added(service, tmp_path, mo
 
     def add_port(*_args, **_kwargs):
         handlers.append(signal.getsignal(signal.SIGTERM))
-        raise PortTaken("port taken")
+        raise PortTakenError("port taken")
 
     monkeypatch.setattr(importlib.import_module(SERVER_MODULES[service]), "add_port", add_port)
     with pytest.raises(UserError, match="port taken"):
         options.run(args)
-    assert handlers and handlers[0] is not signal.SIG_DFL, f"{service} added a port before taking SIGTERM"
+    assert handlers, f"{service} never added a port"
+    assert handlers[0] is not signal.SIG_DFL, f"{service} added a port before taking SIGTERM"
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # given back once the service ended
