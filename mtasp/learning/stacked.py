@@ -168,18 +168,21 @@ class StackedAdam:
             self._step_apart(grads)
 
     def _step_together(self, grads: list[torch.Tensor]) -> None:
-        """Every agent at the same step count (the teachers always are): scalar corrections, foreach ops."""
-        step = float(self.steps[0])
+        """Every agent at the same step count (the teachers always are): the fused Adam kernel.
+
+        It is the kernel each agent's own ``torch.optim.Adam`` runs (``fused=True``), here on the
+        stacked tensors with one shared step count; one call instead of seven foreach passes.
+        """
+        step = torch.tensor(float(self.steps[0]), dtype=torch.float32)
+        # The kernel walks the tensors' storage as if contiguous; a weight's gradient through the
+        # transposed weight of _linear is not.
+        grads = [grad.contiguous() for grad in grads]
         params = [self.stack[name] for name in self.names]
         moments = [self.exp_avg[name] for name in self.names]
         squares = [self.exp_avg_sq[name] for name in self.names]
-        torch._foreach_lerp_(moments, grads, 1 - self.beta1)
-        torch._foreach_mul_(squares, self.beta2)
-        torch._foreach_addcmul_(squares, grads, grads, 1 - self.beta2)
-        denom = torch._foreach_sqrt(squares)
-        torch._foreach_div_(denom, (1 - self.beta2 ** step) ** 0.5)
-        torch._foreach_add_(denom, self.eps)
-        torch._foreach_addcdiv_(params, moments, denom, -self.lr / (1 - self.beta1 ** step))
+        torch._fused_adam_(params, grads, moments, squares, [], [step] * len(params), amsgrad=False,
+                           lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps,
+                           maximize=False)
 
     def _step_apart(self, grads: list[torch.Tensor]) -> None:
         """Agents at different step counts (an intern that started later): per-agent corrections."""

@@ -135,13 +135,16 @@ class AdamStep:
         self._counter.add_(1)
         group = self.optimizer.param_groups[0]
         beta1, beta2 = group["betas"]
+        # The kernel walks each tensor's storage as if contiguous: a transposed gradient would be
+        # applied transposed (torch.optim's fused Adam has the same flaw with such a ``.grad``).
+        grads = tuple(grad.contiguous() for grad in grads)
         torch._fused_adam_(self.params, list(grads), exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
                            lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
                            maximize=False)
 
     def _through_torch(self, grads: tuple[torch.Tensor, ...]) -> None:
         for param, grad in zip(self.params, grads, strict=True):
-            param.grad = grad
+            param.grad = grad.contiguous()  # see __call__
         self.optimizer.step()
         for param in self.params:
             param.grad = None

@@ -11,7 +11,15 @@ import torch
 
 from mtasp.config import NetworkConfig, TD3Config
 from mtasp.learning.networks import make_networks, run_mlp
-from mtasp.learning.td3 import TD3, TensorBatch, bc_loss, smoothed_target_actions, soft_update, td_target
+from mtasp.learning.td3 import (
+    TD3,
+    AdamStep,
+    TensorBatch,
+    bc_loss,
+    smoothed_target_actions,
+    soft_update,
+    td_target,
+)
 from tests.learning.toy import toy_spec
 
 NET = NetworkConfig(hidden_sizes=(16,), normalize_inputs=False)
@@ -193,3 +201,20 @@ def test_an_mlp_run_layer_by_layer_equals_the_module_call() -> None:
     x = torch.cat([critic.encoder(vector, None), action], dim=1)
     assert torch.equal(run_mlp(critic.q1, x), critic.q1(x))
     assert torch.equal(policy(vector), torch.tanh(policy.torso(policy.encoder(vector, None))))
+
+
+def test_the_direct_adam_step_applies_a_transposed_gradient_as_it_is() -> None:
+    """The fused kernel reads a tensor's storage as if contiguous; a transposed gradient must not
+    be applied transposed (torch.optim's fused Adam would, given it as ``.grad``)."""
+    weight = torch.zeros(4, 3, requires_grad=True)
+    step = AdamStep(torch.optim.Adam([weight], lr=0.1, fused=True), [weight])
+    grad = torch.arange(12.0).reshape(3, 4).t()  # [4, 3], not contiguous
+    for _ in range(2):  # the first step through torch.optim, the second direct
+        step((grad,))
+    reference = torch.zeros(4, 3, requires_grad=True)
+    adam = torch.optim.Adam([reference], lr=0.1, fused=True)
+    for _ in range(2):
+        reference.grad = grad.contiguous()
+        adam.step()
+    assert step._state is not None
+    assert torch.equal(weight, reference)
