@@ -26,7 +26,7 @@ from torch import nn
 from torch.nn.functional import conv2d, pad
 
 from mtasp.learning.networks import CriticNet, ObservationEncoder, PolicyNet, RunningNormalizer
-from mtasp.learning.td3 import TD3, BehaviourCloning, TensorBatch
+from mtasp.learning.td3 import TD3, BehaviourCloning, TensorBatch, fused_adam
 
 Stack = dict[str, torch.Tensor]
 """One network's parameters and buffers, each with a leading agent axis: name -> [N, ...]."""
@@ -174,15 +174,13 @@ class StackedAdam:
         stacked tensors with one shared step count; one call instead of seven foreach passes.
         """
         step = torch.tensor(float(self.steps[0]), dtype=torch.float32)
-        # The kernel walks the tensors' storage as if contiguous; a weight's gradient through the
-        # transposed weight of _linear is not.
-        grads = [grad.contiguous() for grad in grads]
         params = [self.stack[name] for name in self.names]
         moments = [self.exp_avg[name] for name in self.names]
         squares = [self.exp_avg_sq[name] for name in self.names]
-        torch._fused_adam_(params, grads, moments, squares, [], [step] * len(params), amsgrad=False,
-                           lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps,
-                           maximize=False)
+        # A weight's gradient through the transposed weight of _linear is not contiguous: fused_adam
+        # makes it so.
+        fused_adam(params, grads, moments, squares, [step] * len(params), self.lr, self.beta1, self.beta2,
+                   self.eps)
 
     def _step_apart(self, grads: list[torch.Tensor]) -> None:
         """Agents at different step counts (an intern that started later): per-agent corrections."""

@@ -101,6 +101,20 @@ def _tensors(values: Iterable[torch.Tensor]) -> list[torch.Tensor]:
     return list(values)
 
 
+def fused_adam(params: list[torch.Tensor], grads: Iterable[torch.Tensor], exp_avgs: list[torch.Tensor],
+               exp_avg_sqs: list[torch.Tensor], steps: list[torch.Tensor], lr: float, beta1: float,
+               beta2: float, eps: float) -> None:
+    """One plain Adam step (``torch.optim.Adam``'s fused kernel) on already advanced ``steps``.
+
+    The kernel walks each tensor's storage as if it were contiguous, so a transposed gradient
+    would be applied transposed (``torch.optim``'s fused Adam has the same flaw with such a
+    ``.grad``): gradients are made contiguous first (a no-op for the contiguous ones).
+    """
+    torch._fused_adam_(params, [grad.contiguous() for grad in grads], exp_avgs, exp_avg_sqs, [], steps,
+                       amsgrad=False, lr=lr, beta1=beta1, beta2=beta2, weight_decay=0.0, eps=eps,
+                       maximize=False)
+
+
 class AdamStep:
     """``optimizer.step()`` of a plain Adam, on gradients given rather than read from ``.grad``.
 
@@ -135,16 +149,11 @@ class AdamStep:
         self._counter.add_(1)
         group = self.optimizer.param_groups[0]
         beta1, beta2 = group["betas"]
-        # The kernel walks each tensor's storage as if contiguous: a transposed gradient would be
-        # applied transposed (torch.optim's fused Adam has the same flaw with such a ``.grad``).
-        grads = tuple(grad.contiguous() for grad in grads)
-        torch._fused_adam_(self.params, list(grads), exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
-                           lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=0.0, eps=group["eps"],
-                           maximize=False)
+        fused_adam(self.params, grads, exp_avgs, exp_avg_sqs, steps, group["lr"], beta1, beta2, group["eps"])
 
     def _through_torch(self, grads: tuple[torch.Tensor, ...]) -> None:
         for param, grad in zip(self.params, grads, strict=True):
-            param.grad = grad.contiguous()  # see __call__
+            param.grad = grad.contiguous()  # see fused_adam
         self.optimizer.step()
         for param in self.params:
             param.grad = None
