@@ -62,8 +62,11 @@ def test_an_intern_for_a_run_that_does_not_exist_gets_a_clear_error(tmp_path: Pa
 
 @pytest.mark.slow
 def test_an_offline_intern_trained_from_recorded_goals_beats_an_untrained_one(tmp_path: Path):
-    # The easiest FetchReach setting that learns in seconds: many updates per recorded goal.
-    learn = ["--set", "td3.batch_size=64", "--set", "curriculum.student_updates_per_episode=100",
+    # The easiest FetchReach setting that learns in seconds: many updates per recorded goal. The
+    # attempts interleave as the stack schedules them, so runs differ; with 100 updates an episode
+    # (2,000 in all) the final success was 0.0-0.1 against the untrained 0.05, with 250 it was
+    # 0.55-0.85 and with 400 it was 1.0 in each of six runs, in about the same wall time (35-45 s).
+    learn = ["--set", "td3.batch_size=64", "--set", "curriculum.student_updates_per_episode=400",
              "--set", "curriculum.eval_episodes=20"]
     source = _write_dataset(tmp_path / "src", episodes=20, per_episode=6,
                             overrides=["curriculum.eval_every=20"])
@@ -83,7 +86,7 @@ def test_an_offline_intern_trained_from_recorded_goals_beats_an_untrained_one(tm
     untrained, final = float(evals[0]["success_rate"]), float(evals[-1]["success_rate"])
     assert int(evals[0]["episode"]) == 0
     assert int(evals[-1]["episode"]) == 20
-    assert final > untrained, evals
+    assert final >= untrained + 0.5, evals  # at least half the goals more: learning, not noise
 
 
 # --------------------------------------------------------------------------- the live intern
