@@ -16,8 +16,9 @@ timed beside the pooled encoder, and the ratio printed.
 Stacked teachers (``mtasp.learning.stacked``): N teachers' updates per second, one by one
 (``TD3.update`` per teacher, as with ``stack_updates=false``) against one stacked update
 for all N, for N = 1, 2, 4, 8, 16, one thread, in the same run. The two are timed in
-alternating short windows, so load from other processes falls on both alike. Target:
->= 3x at N = 8 on FetchReach.
+alternating short windows, so load from other processes falls on both alike. Each ratio is
+given per wall second and per CPU second of this process (the second moves less when other
+processes share the cores). Target: >= 3x at N = 8 on FetchReach.
 """
 
 from __future__ import annotations
@@ -122,6 +123,7 @@ def measure_stacked(task: str, n: int, batch: int, seconds: float) -> dict[str, 
         stacked.update([learner.minibatch(t) for t in teachers], [0.0] * n)
 
     elapsed = {"one_by_one": 0.0, "stacked": 0.0}
+    cpu = {"one_by_one": 0.0, "stacked": 0.0}  # this process's CPU time: less disturbed by other load
     rounds = {"one_by_one": 0, "stacked": 0}
     for step in (one_by_one, together):
         for _ in range(3):  # warm-up
@@ -129,14 +131,18 @@ def measure_stacked(task: str, n: int, batch: int, seconds: float) -> dict[str, 
     window = max(seconds / 10, 0.2)
     while sum(elapsed.values()) < 2 * seconds:  # alternate windows: the load hits both alike
         for key, step in (("one_by_one", one_by_one), ("stacked", together)):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             while time.perf_counter() - start < window:
                 step()
                 rounds[key] += 1
             elapsed[key] += time.perf_counter() - start
+            cpu[key] += time.process_time() - start_cpu
     one, many = (rounds[k] * n / elapsed[k] for k in ("one_by_one", "stacked"))
+    one_cpu, many_cpu = (rounds[k] * n / cpu[k] for k in ("one_by_one", "stacked"))
     return {"task": task, "teachers": n, "batch": batch, "one_by_one_updates_per_s": round(one, 1),
-            "stacked_updates_per_s": round(many, 1), "ratio": round(many / one, 2)}
+            "stacked_updates_per_s": round(many, 1), "ratio": round(many / one, 2),
+            "one_by_one_updates_per_cpu_s": round(one_cpu, 1),
+            "stacked_updates_per_cpu_s": round(many_cpu, 1), "cpu_ratio": round(many_cpu / one_cpu, 2)}
 
 
 def stacked_table(tasks: list[str], seconds: float) -> list[dict]:
@@ -149,7 +155,8 @@ def stacked_table(tasks: list[str], seconds: float) -> list[dict]:
             row = measure_stacked(task, n, batch, seconds)
             rows.append(row)
             print(f"  {task:14s} N={n:2d} batch {batch}: one by one {row['one_by_one_updates_per_s']:8.1f}  "
-                  f"stacked {row['stacked_updates_per_s']:8.1f}  = {row['ratio']:.2f}x", flush=True)
+                  f"stacked {row['stacked_updates_per_s']:8.1f}  = {row['ratio']:.2f}x  "
+                  f"(per CPU second {row['cpu_ratio']:.2f}x)", flush=True)
     return rows
 
 
