@@ -64,7 +64,7 @@ def test_an_intern_for_a_run_that_does_not_exist_gets_a_clear_error(tmp_path: Pa
 def test_an_offline_intern_trained_from_recorded_goals_beats_an_untrained_one(tmp_path: Path):
     # The easiest FetchReach setting that learns in seconds: many updates per recorded goal. The
     # attempts interleave as the stack schedules them, so runs differ; with 100 updates an episode
-    # (2,000 in all) the final success was 0.0-0.1 against the untrained 0.05, with 250 it was
+    # (2,000 in all) the final success was 0.05-0.1 against the untrained 0.05, with 250 it was
     # 0.55-0.85 and with 400 it was 1.0 in each of six runs, in about the same wall time (35-45 s).
     learn = ["--set", "td3.batch_size=64", "--set", "curriculum.student_updates_per_episode=400",
              "--set", "curriculum.eval_episodes=20"]
