@@ -16,7 +16,7 @@ import dataclasses
 from itertools import groupby
 from pathlib import Path
 
-from mtasp.config.base import ConfigError, apply_overrides, from_dict, read_file, to_dict
+from mtasp.config.base import ConfigError, apply_overrides, from_dict, parse_override, read_file, to_dict
 from mtasp.config.run import RunConfig, load_run_config
 from mtasp.errors import UserError
 from mtasp.run.goal_dataset import FILE_NAME, GoalRecord, dataset_in, read_goal_dataset
@@ -64,11 +64,12 @@ def source_config(source: Path) -> RunConfig:
         raise UserError(f"--from-goals {source}/config.yaml: {error}") from None
 
 
-def offline_config(config: RunConfig, source: Path) -> RunConfig:
+def offline_config(config: RunConfig, source: Path, episodes: int | None = None) -> RunConfig:
     """``config`` turned into an offline run of ``source``'s goal dataset (checked now, not later).
 
     No teachers (``curriculum.mode`` = ``none``), no trained intern, one episode per recorded
-    episode; the goal file must exist, hold records of ``config.task`` and some valid goal.
+    episode, or only the first ``episodes`` of them; the goal file must exist, hold records of
+    ``config.task`` and some valid goal, and at least ``episodes`` episodes that have one.
     """
     goals = dataset_in(source)
     if goals is None:
@@ -78,14 +79,20 @@ def offline_config(config: RunConfig, source: Path) -> RunConfig:
     curriculum = dataclasses.replace(config.curriculum, mode="none", train_intern=False)
     offline = dataclasses.replace(config, curriculum=curriculum,
                                   offline=dataclasses.replace(config.offline, goals=str(goals)))
-    episodes = load_recorded_goals(offline)
-    return dataclasses.replace(offline, curriculum=dataclasses.replace(curriculum, episodes=len(episodes)))
+    recorded = len(load_recorded_goals(offline))
+    if episodes is not None and episodes > recorded:
+        raise UserError(f"curriculum.episodes: {episodes} asked for, but {goals} holds {recorded} "
+                        "episodes with a valid goal")
+    return dataclasses.replace(offline, curriculum=dataclasses.replace(
+        curriculum, episodes=recorded if episodes is None else episodes))
 
 
 def offline_run_config(source: Path, preset: str | None, config_file: str | None,
                        overrides: list[str]) -> RunConfig:
     """The config of ``mtasp train --from-goals SOURCE``: SOURCE's own config (services aside),
-    or the given preset/file, then the ``--set`` overrides, made offline (:func:`offline_config`)."""
+    or the given preset/file, then the ``--set`` overrides, made offline (:func:`offline_config`).
+    It trains on every recorded episode, or on the first K of them with ``curriculum.episodes=K``
+    among the overrides (the source's own ``curriculum.episodes`` is not a request)."""
     source = Path(source)
     if preset or config_file:
         base = load_run_config(preset, config_file, overrides)
@@ -93,7 +100,8 @@ def offline_run_config(source: Path, preset: str | None, config_file: str | None
         data = to_dict(source_config(source))
         data.pop("services", None)  # the new run starts its own
         base = from_dict(RunConfig, apply_overrides(data, overrides))
-    return offline_config(base, source)
+    asked = any(parse_override(text)[0] == ["curriculum", "episodes"] for text in overrides)
+    return offline_config(base, source, base.curriculum.episodes if asked else None)
 
 
 def default_run_dir(source: Path) -> Path:

@@ -10,7 +10,8 @@ import yaml
 
 from mtasp.config.base import to_dict
 from mtasp.config.run import load_run_config
-from mtasp.intern.offline import recorded_episodes
+from mtasp.errors import UserError
+from mtasp.intern.offline import offline_run_config, recorded_episodes
 from mtasp.run.goal_dataset import GoalDatasetWriter, GoalRecord
 
 pytest.importorskip("gymnasium_robotics")
@@ -43,3 +44,14 @@ def test_recorded_episodes_keep_the_recorded_order_and_skip_invalid_goals(tmp_pa
     episodes = recorded_episodes(read_goal_dataset(source))
     assert [[r.trial for r in goals] for goals in episodes] == [
         [f"src-e{e:05d}-{i:04d}" for i in (1, 2)] for e in range(3)]
+
+
+def test_an_offline_run_trains_on_every_recorded_episode_or_on_the_first_k_asked_for(tmp_path: Path):
+    source = _write_dataset(tmp_path / "src", episodes=3, per_episode=2, overrides=["curriculum.episodes=7"])
+    # the source's own curriculum.episodes (7) is what it was configured for, not a request
+    assert offline_run_config(source, None, None, []).curriculum.episodes == 3
+    assert offline_run_config(source, None, None, ["curriculum.episodes=2"]).curriculum.episodes == 2
+    assert offline_run_config(source, "fetch-reach-quick", None,
+                              ["curriculum.episodes=1"]).curriculum.episodes == 1
+    with pytest.raises(UserError, match=r"curriculum.episodes: 4 asked for, .* holds 3 episodes"):
+        offline_run_config(source, None, None, ["curriculum.episodes=4"])
