@@ -2,9 +2,10 @@
 
 ``mtasp eval RUN_DIR`` loads ``RUN_DIR/config.yaml`` and ``RUN_DIR/checkpoint/`` and plays
 evaluation turns in-process (no exploration noise): by default the same start states and goals
-as the run's own evaluations, so the number matches its last ``eval.csv`` row (more
-``--episodes`` extend that set from the same ``evaluation`` stream); ``--seed`` draws the set a
-run with that seed would use.
+as the run's own evaluations (its ``curriculum.eval_seed`` set, or its seed's), so the number
+matches its last ``eval.csv`` row (more ``--episodes`` extend that set from the same stream);
+``--seed`` draws the set a run with that seed (and no ``eval_seed``) would use, ``--eval-seed``
+the set of runs with that ``curriculum.eval_seed`` (a grid's shared goals).
 
 ``mtasp eval --scripted oracle|random --task driving-block`` scores a task's bounds instead (the
 task's scripted oracle, :mod:`mtasp.tasks.oracle`, and a random policy) on the same evaluation
@@ -44,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", choices=SCRIPTED_TASKS, help="the task of --scripted")
     parser.add_argument("--episodes", type=int, help="evaluation turns (default: the run's eval_episodes)")
     parser.add_argument("--seed", type=int, help="draw fresh random goals from this seed")
+    parser.add_argument("--eval-seed", type=int, help="the goals of runs with this curriculum.eval_seed")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the result as JSON")
     parser.add_argument("--video", type=Path, metavar="FILE.gif", help="also draw the first turns as a GIF")
     parser.add_argument("--video-goals", type=int, default=3, help="turns in the --video GIF (default 3)")
@@ -52,8 +54,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from mtasp.learning.loop import evaluate
     from mtasp.tasks.catalog import make_task
-    from mtasp.trial.plan import evaluation_seed_set
-
     config, driver_name = _config(args)
     episodes = args.episodes or config.curriculum.eval_episodes
     if episodes < 1:
@@ -62,9 +62,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--video: GIFs of driving tasks only (FILE.gif), not {config.task} / {args.video}")
     task = make_task(config.task)
     driver, teachers = _driver(args, config, task)
-    # The run's own evaluation set (extended from the same stream for more episodes), or the
-    # set a run seeded with --seed would use.
-    seeds = evaluation_seed_set(config.seed if args.seed is None else args.seed, episodes)
+    seeds = evaluation_turn_seeds(args, config, episodes)
     rate = evaluate(task, driver, episodes, config.curriculum.student_steps, seeds)
     result = {"run_dir": None if args.run_dir is None else str(args.run_dir), "task": config.task,
               "agent": driver_name, "policy_version": driver.version, "episodes": episodes,
@@ -78,6 +76,22 @@ def run(args: argparse.Namespace) -> int:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     task.close()
     return 0
+
+
+def evaluation_turn_seeds(args: argparse.Namespace, config: RunConfig, episodes: int) -> np.ndarray:
+    """The run's own evaluation set (extended from the same stream for more episodes), the set
+    of a run seeded with ``--seed``, or the shared set of ``--eval-seed``."""
+    from mtasp.trial.plan import evaluation_seed_set
+
+    if args.seed is not None and args.eval_seed is not None:
+        raise UserError("give --seed or --eval-seed, not both")
+    if args.eval_seed is not None:
+        if not 0 <= args.eval_seed < 2**32:
+            raise UserError(f"--eval-seed must be in 0..{2**32 - 1}, got {args.eval_seed}")
+        return evaluation_seed_set(config.seed, episodes, args.eval_seed)
+    if args.seed is not None:
+        return evaluation_seed_set(args.seed, episodes)
+    return evaluation_seed_set(config.seed, episodes, config.curriculum.eval_seed)
 
 
 def _config(args: argparse.Namespace) -> tuple[RunConfig, str]:
