@@ -35,6 +35,8 @@ class Estimate:
     def format(self, digits: int = 2) -> str:
         if self.n == 0:
             return "-"
+        if self.n == 1:  # one seed has no spread to resample: printing [x, x] would look like certainty
+            return f"{self.mean:.{digits}f} (1 seed, no CI)"
         return f"{self.mean:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
 
 

@@ -30,6 +30,8 @@ def test_identical_seeds_give_a_zero_width_interval_and_no_seed_none() -> None:
     assert (mean_ci([0.9] * 5).low, mean_ci([0.9] * 5).high) == (0.9, 0.9)
     assert mean_ci([]).n == 0
     assert mean_ci([]).format() == "-"
+    assert mean_ci([0.54]).format() == "0.54 (1 seed, no CI)"
+    assert mean_ci([0.9] * 5).format() == "0.90 [0.90, 0.90]"  # five seeds that agree: a real, empty spread
 
 
 def test_auc_is_the_mean_success_over_the_budget_range() -> None:
