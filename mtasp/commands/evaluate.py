@@ -54,6 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from mtasp.learning.loop import evaluate
     from mtasp.tasks.catalog import make_task
+
     config, driver_name = _config(args)
     episodes = args.episodes or config.curriculum.eval_episodes
     if episodes < 1:
@@ -81,13 +82,15 @@ def run(args: argparse.Namespace) -> int:
 def evaluation_turn_seeds(args: argparse.Namespace, config: RunConfig, episodes: int) -> np.ndarray:
     """The run's own evaluation set (extended from the same stream for more episodes), the set
     of a run seeded with ``--seed``, or the shared set of ``--eval-seed``."""
+    from mtasp.config.algorithm import CurriculumConfig
     from mtasp.trial.plan import evaluation_seed_set
 
     if args.seed is not None and args.eval_seed is not None:
         raise UserError("give --seed or --eval-seed, not both")
     if args.eval_seed is not None:
-        if not 0 <= args.eval_seed < 2**32:
-            raise UserError(f"--eval-seed must be in 0..{2**32 - 1}, got {args.eval_seed}")
+        problem = CurriculumConfig.RANGES["eval_seed"].problem(args.eval_seed)  # the config's own bound
+        if problem:
+            raise UserError(f"--eval-seed {problem}")
         return evaluation_seed_set(config.seed, episodes, args.eval_seed)
     if args.seed is not None:
         return evaluation_seed_set(args.seed, episodes)

@@ -43,5 +43,5 @@ def test_bad_evaluation_seeds_are_named():
     config = load_run_config("driving-block")
     with pytest.raises(UserError, match="--seed or --eval-seed, not both"):
         evaluation_turn_seeds(_args("--seed", "1", "--eval-seed", "2"), config, 5)
-    with pytest.raises(UserError, match=r"--eval-seed must be in 0\.\.4294967295, got -1"):
+    with pytest.raises(UserError, match=r"--eval-seed must be in \[0, 4294967295\], got -1"):
         evaluation_turn_seeds(_args("--eval-seed", "-1"), config, 5)
