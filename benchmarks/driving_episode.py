@@ -13,7 +13,10 @@ episode each in turn, so machine load hits them alike.
   played the same way;
 * ``affordable``: the validated preset as ``mtasp local`` plays it now: the episode's rollouts in
   lockstep, one batched forward pass per role per step (``mtasp.learning.rollouts``), and the
-  agents of one architecture updated as one stacked computation (``mtasp.learning.stacked``).
+  agents of one architecture updated as one stacked computation (``mtasp.learning.stacked``);
+* ``vector-only``: ``affordable`` with ``network.map_encoder=none``: the networks see the state
+  vector (and goal) alone and the buffers keep no maps; the task still draws its map. Its
+  students learn differently, so read its costs per environment step and per update.
 
 Usage: ``python benchmarks/driving_episode.py [--task driving-block] [--episodes 3] [--json FILE]``.
 """
@@ -37,6 +40,7 @@ from mtasp.tasks.catalog import make_task
 BEFORE = ["curriculum.teacher_steps=100", "curriculum.student_steps=100", "td3.discount=0.98"]
 BEFORE_RACETRACK = ["curriculum.teacher_steps=150", "curriculum.student_steps=150", "td3.discount=0.98"]
 ONE_BY_ONE = ["lockstep_rollouts=false", "stack_updates=false"]   # the loop as issue 12 found it
+VECTOR_ONLY = ["network.map_encoder=none"]
 
 
 class Variant:
@@ -106,6 +110,20 @@ class Variant:
                 "hours_per_8000_episodes": median["episode_s"] * 8000 / 3600}
 
 
+def _per_unit_ratios(slow: dict, fast: dict) -> dict:
+    """How many times ``fast`` is cheaper per rollout step and per update (their episodes differ)."""
+    def per_step(summary: dict) -> float:
+        m = summary["median_per_episode"]
+        return m["rollouts_s"] / (m["teacher_env_steps"] + m["student_env_steps"])
+
+    def per_update(summary: dict) -> float:
+        m = summary["median_per_episode"]
+        return m["updates_s"] / (m["teacher_updates"] + m["student_updates"])
+
+    return {"rollout_s_per_env_step": per_step(slow) / per_step(fast),
+            "updates_s_per_update": per_update(slow) / per_update(fast)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="driving-block", choices=["driving-block", "driving-racetrack"])
@@ -114,7 +132,8 @@ def main() -> None:
     args = parser.parse_args()
     before = BEFORE if args.task == "driving-block" else BEFORE_RACETRACK
     variants = [Variant("before", args.task, [*before, *ONE_BY_ONE]),
-                Variant("validated", args.task, ONE_BY_ONE), Variant("affordable", args.task, [])]
+                Variant("validated", args.task, ONE_BY_ONE), Variant("affordable", args.task, []),
+                Variant("vector-only", args.task, VECTOR_ONLY)]
     for index in range(args.episodes):
         for variant in variants:
             variant.rows.append(variant.episode(index))
@@ -123,12 +142,17 @@ def main() -> None:
                      for n in ("before", "validated", "affordable"))
     report["validated_over_before_wall"] = new / old
     report["validated_over_affordable_wall"] = new / now  # what lockstep + stacking save per episode
+    report["affordable_over_vector_only"] = _per_unit_ratios(report["variants"]["affordable"],
+                                                             report["variants"]["vector-only"])
     for name, summary in report["variants"].items():
         m = summary["median_per_episode"]
-        print(f"{name:10s} env steps {m['teacher_env_steps'] + m['student_env_steps']:6.0f}  "
+        print(f"{name:11s} env steps {m['teacher_env_steps'] + m['student_env_steps']:6.0f}  "
               f"updates {m['student_updates'] + m['teacher_updates']:4.0f}  "
               f"rollouts {m['rollouts_s']:6.2f} s  "
               f"updates {m['updates_s']:6.2f} s  8k episodes {summary['hours_per_8000_episodes']:5.1f} h")
+    ratios = report["affordable_over_vector_only"]
+    print(f"vector-only against affordable: {ratios['rollout_s_per_env_step']:.2f}x cheaper "
+          f"per rollout step, {ratios['updates_s_per_update']:.2f}x per update")
     write_json(args.json, report)
 
 

@@ -61,9 +61,11 @@ class NetworkConfig(ConfigBase):
     hidden_sizes: tuple[int, ...] = (64, 64)
     """Widths of the MLP torso of every PolicyNet and CriticNet (64-64 as the RL Zoo's FetchReach
     settings; ~3x the updates/s of 256-256 on a CPU)."""
-    map_encoder: Literal["pooled", "cnn"] = "pooled"
-    """Occupancy-map encoder: "pooled" (block max-pool, then linear or small convs; fast on a CPU) or
-    "cnn" (the authors' style of full-resolution strided CNN, kept for comparison)."""
+    map_encoder: Literal["pooled", "cnn", "none"] = "pooled"
+    """Occupancy-map encoder: "pooled" (block max-pool, then linear or small convs; fast on a CPU),
+    "cnn" (the authors' style of full-resolution strided CNN, kept for comparison), or "none": the
+    networks see the vector (and goal) alone, as on a vector task, and the buffers keep no maps.
+    The task still draws its map (for the Cogment observation, videos and the oracle)."""
     map_pool: int = 5
     """Block size of the "pooled" encoder's max-pool (75x75 -> 15x15 with 5)."""
     map_channels: tuple[int, ...] = ()
@@ -86,6 +88,9 @@ class NetworkConfig(ConfigBase):
             self.fail("hidden_sizes", "must be a non-empty list of positive widths, got []")
         if self.map_encoder == "cnn" and not self.map_channels:
             self.fail("map_channels", "the \"cnn\" encoder needs at least one conv layer")
+        if self.map_encoder == "none" and self.map_channels:
+            self.fail("map_channels",
+                      f"the \"none\" encoder has no conv layers, got {list(self.map_channels)}")
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from mtasp.config.algorithm import MTASPConfig
 from mtasp.config.base import from_dict, read_file, save_config, to_dict
 from mtasp.learning import weights
 from mtasp.learning.agents import Agent, concat, future_hindsight, goal_transitions, teacher_transitions
-from mtasp.learning.networks import ActionScaler
+from mtasp.learning.networks import ActionScaler, network_spec
 from mtasp.learning.policy import policy_metadata
 from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
 from mtasp.learning.rewards import RewardTable, SuccessFn, make_success_fn
@@ -33,7 +33,7 @@ from mtasp.learning.td3 import TensorBatch
 from mtasp.roles import ROLES, teacher_name
 from mtasp.seeding import seed_sequence
 from mtasp.tasks.base import TaskSpec
-from mtasp.trial.rollout import Phase, Rollout
+from mtasp.trial.rollout import Phase, Rollout, without_maps
 
 
 def stack_groups(agents: dict[str, Agent], plan: dict[str, int]) -> list[list[str]]:
@@ -61,7 +61,8 @@ class MTASPLearner:
 
     def __init__(self, spec: TaskSpec, config: MTASPConfig, seed: int | None = None,
                  success_fn: SuccessFn | None = None) -> None:
-        self.spec, self.config = spec, config
+        # With map_encoder "none" the learner sees the task as a vector task (networks, buffers).
+        self.spec, self.config = network_spec(spec, config.network), config
         self.seed = config.seed if seed is None else seed
         # One thread per learner by default: these networks are too small for intra-op
         # parallelism to pay off on shared cores (benchmarks/updates.py).
@@ -75,7 +76,7 @@ class MTASPLearner:
         self.scaler = ActionScaler(spec)
         self._success_fn = success_fn
         self.agents = self._build_agents(streams[1])
-        self.demos = ReplayBuffer(transition_fields(spec, True, self.agents["student"].block),
+        self.demos = ReplayBuffer(transition_fields(self.spec, True, self.agents["student"].block),
                                   config.buffer.demo_capacity, np.random.default_rng(streams[2]))
         self.counters: Counter[str] = Counter()
 
@@ -103,6 +104,8 @@ class MTASPLearner:
 
     def observe(self, rollout: Rollout) -> None:
         """Store everything ``rollout`` teaches, with every reward derived from it."""
+        if self.spec.occupancy_map is None:
+            rollout = without_maps(rollout)  # a map task learned as a vector task keeps no maps
         k = rollout.teacher_index
         pool = self.agents["student"].pool_phase_maps  # every agent pools alike (one network config)
         if rollout.teacher is not None and k >= 0:

@@ -307,7 +307,19 @@ def _tasks(config: MTASPConfig, task: GoalTask | None,
 
     if task is not None:
         return task, factory
-    return make_task(config.task), factory or (lambda: make_task(config.task))
+    options = task_options(config)
+    return make_task(config.task, **options), factory or (lambda: make_task(config.task, **options))
+
+
+def task_options(config: MTASPConfig) -> dict[str, bool]:
+    """The constructor options of ``config.task`` for this run: a map task whose learners never
+    read the map (``network.map_encoder: none``) is built without drawing it, a fifth of a
+    driving step's cost."""
+    from mtasp.tasks.catalog import task_spec
+
+    if config.network.map_encoder == "none" and task_spec(config.task).occupancy_map is not None:
+        return {"maps": False}
+    return {}
 
 
 def _lane_tasks(config: MTASPConfig, factory: Callable[[], GoalTask] | None,

@@ -5,7 +5,8 @@ Inputs by role:
 * ``teacher``: state vector + occupancy map channels car/obstacles (a teacher has no goal);
 * ``student`` / ``intern``: state vector + goal + the 3-channel map (goal disk included).
 
-Vector-only tasks (``spec.occupancy_map is None``, e.g. FetchReach) use vectors only.
+Vector-only tasks (``spec.occupancy_map is None``, e.g. FetchReach) use vectors only, and so does
+any task with ``map_encoder: none`` (:func:`network_spec`).
 Every network works in the *normalised* action space [-1, 1]^d; :class:`ActionScaler`
 maps to and from the task's bounds, so noise scales and the action penalty are fractions
 of the action range for every task.
@@ -19,6 +20,8 @@ pools on uint8 before any float conversion) and runs two small 3x3 convs there. 
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import torch
@@ -39,6 +42,14 @@ def check_role(role: str) -> str:
 
 def is_goal_conditioned(role: str) -> bool:
     return check_role(role) != "teacher"
+
+
+def network_spec(spec: TaskSpec, config: NetworkConfig) -> TaskSpec:
+    """``spec`` as the networks, policies and replay buffers see it: without its map when
+    ``config.map_encoder`` is "none", so a map task is learned as a vector task."""
+    if config.map_encoder == "none" and spec.occupancy_map is not None:
+        return dataclasses.replace(spec, occupancy_map=None, map_grid=None)
+    return spec
 
 
 def input_sizes(spec: TaskSpec, role: str) -> tuple[int, int]:
@@ -146,7 +157,7 @@ class ObservationEncoder(nn.Module):
 
     def __init__(self, spec: TaskSpec, role: str, config: NetworkConfig) -> None:
         super().__init__()
-        vector_size, map_channels = input_sizes(spec, role)
+        vector_size, map_channels = input_sizes(network_spec(spec, config), role)
         self.normalizer = RunningNormalizer(vector_size, config.normalize_clip, config.normalize_inputs)
         self.map_encoder = (MapEncoder(map_channels, network_map_shape(spec, map_block(config)), config)
                             if map_channels else None)

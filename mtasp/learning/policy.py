@@ -16,7 +16,14 @@ import torch
 from mtasp.config.algorithm import NetworkConfig
 from mtasp.learning import weights
 from mtasp.learning.maps import network_maps
-from mtasp.learning.networks import ActionScaler, PolicyNet, check_role, is_goal_conditioned, map_block
+from mtasp.learning.networks import (
+    ActionScaler,
+    PolicyNet,
+    check_role,
+    is_goal_conditioned,
+    map_block,
+    network_spec,
+)
 from mtasp.roles import ROLES
 from mtasp.tasks.base import TaskObservation, TaskSpec
 
@@ -96,7 +103,7 @@ class Policy:
     """A deterministic TD3 actor with Gaussian exploration, on the CPU."""
 
     def __init__(self, spec: TaskSpec, role: str, network_config: NetworkConfig) -> None:
-        self.spec, self.role = spec, check_role(role)
+        self.spec, self.role = network_spec(spec, network_config), check_role(role)
         self.net = PolicyNet(spec, role, network_config).eval().requires_grad_(False)
         self.scaler = ActionScaler(spec)
         self.block = map_block(network_config)

@@ -8,6 +8,7 @@ every reward from these (``mtasp.learning.rewards``), so nothing is guessed.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,3 +56,11 @@ class Rollout:
     intern: Phase | None = None
     student_success: bool = False
     intern_success: bool = False
+
+
+def without_maps(rollout: Rollout) -> Rollout:
+    """``rollout`` with no maps in its phases (for learners that see the vector alone)."""
+    phases = {name: dataclasses.replace(phase, maps=None)
+              for name in ("teacher", "student", "intern")
+              if (phase := getattr(rollout, name)) is not None and phase.maps is not None}
+    return dataclasses.replace(rollout, **phases) if phases else rollout

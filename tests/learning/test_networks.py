@@ -199,3 +199,44 @@ def test_each_phase_is_pooled_once_and_every_buffer_keeps_its_states_pooled_maps
         rows = len(stored["pooled_map"])
         assert np.array_equal(stored["pooled_map"], states[:rows])
         assert np.array_equal(stored["next_pooled_map"], states[1:rows + 1])
+
+
+def test_a_vector_only_learner_on_a_map_task_keeps_no_maps() -> None:
+    """``map_encoder: none``: the networks, the policy and every buffer see the task as a vector
+    task; the observations' maps (and the phases' recorded ones) are ignored, not an error."""
+    from mtasp.config import MTASPConfig, load_config
+    from mtasp.learning.learner import MTASPLearner
+    from mtasp.learning.loop import collect_rollout
+    from mtasp.learning.networks import network_spec
+
+    task = ToyTask(with_map=True)
+    config = load_config(MTASPConfig, None, ["task=toy-map", "network.map_encoder=none", "td3.batch_size=8"])
+    assert network_spec(task.spec, config.network).occupancy_map is None
+    assert network_spec(task.spec, NetworkConfig()) is task.spec
+    learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
+    policies = {name: Policy(task.spec, a.role, config.network) for name, a in learner.agents.items()}
+    for name, agent in learner.agents.items():
+        assert agent.td3.policy.encoder.map_encoder is None
+        assert policies[name].net.encoder.map_encoder is None
+    rollout = collect_rollout(task, policies["teacher/0"], policies["student"], config.curriculum, seed=1,
+                              rng=np.random.default_rng(0), explore_sigma=0.5)
+    assert rollout.student.maps is not None        # the task drew its maps...
+    learner.observe(rollout)
+    for buffer in (*(a.buffer for a in learner.agents.values()), learner.demos):
+        assert len(buffer)
+        assert not {"map", "next_map", "pooled_map", "pooled_next_map"} & set(buffer.contents())
+    metrics = learner.update()                      # ...and the learner trains without them
+    assert learner.counters["student_updates"] > 0
+    assert np.isfinite(metrics["student/critic_loss"])
+
+
+def test_a_vector_only_run_builds_its_map_tasks_without_maps() -> None:
+    from mtasp.config import MTASPConfig, load_config
+    from mtasp.learning.loop import task_options
+
+    def options(*overrides: str) -> dict[str, bool]:
+        return task_options(load_config(MTASPConfig, None, list(overrides)))
+
+    assert options("task=driving-racetrack", "network.map_encoder=none") == {"maps": False}
+    assert options("task=driving-racetrack") == {}
+    assert options("task=fetch-reach", "network.map_encoder=none") == {}   # no map to skip

@@ -297,3 +297,29 @@ def test_render(task) -> None:
     assert image.dtype == np.uint8
     colours = {tuple(c) for c in image.reshape(-1, 3)}
     assert {(210, 40, 40), (60, 180, 75), (70, 70, 80)} <= colours  # car, goal, walls
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_task_without_maps_is_the_same_simulation_with_vector_observations(name: str) -> None:
+    """``maps=False`` (for vector-only learners): no map in the spec or the observations, the same
+    vectors bit for bit, and the map's geometry still known to the oracle and the renders."""
+    drawn, bare = make_task(name, seed=0), make_task(name, seed=0, maps=False)
+    try:
+        assert bare.spec.occupancy_map is None
+        assert bare.spec.map_grid is None
+        assert bare.map_grid == drawn.spec.map_grid == drawn.map_grid
+        assert (bare.spec.observation, bare.spec.goal, bare.spec.action) == (
+            drawn.spec.observation, drawn.spec.goal, drawn.spec.action)
+        state = drawn.reset(seed=5)
+        goal = drawn.sample_random_goal(np.random.default_rng(0))
+        actions = random_actions(1, 80)
+        vectors, _ = rollout(drawn, state, actions, goal)
+        bare.restore(state)
+        bare.set_goal(goal)
+        observations = [bare.observe()] + [bare.step(a) for a in actions]
+        assert all(o.occupancy_map is None for o in observations)
+        np.testing.assert_array_equal(np.stack([o.vector for o in observations]), vectors)
+        np.testing.assert_array_equal(bare.render(64), drawn.render(64))
+    finally:
+        drawn.close()
+        bare.close()

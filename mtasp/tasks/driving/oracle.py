@@ -5,7 +5,7 @@ many goals a competent driver reaches within a horizon, acting through the task'
 ``step`` interface. It is privileged only in what it plans from, the layout's geometry:
 
 * **plan** (once per start state and goal): A* (``networkx.astar_path``) over the occupancy
-  map's grid (``spec.map_grid``, 75 x 75 cells of 0.32 m). A cell is free when its centre is
+  map's grid (``task.map_grid``, 75 x 75 cells of 0.32 m). A cell is free when its centre is
   at least ``clearance`` from every wall and obstacle (the car's half width plus a margin) and
   on the drivable region; steps near walls cost more (``wall_penalty``), so the path keeps to
   the middle of gaps where it can. A goal inside the no-go margin is approached through the
@@ -68,7 +68,7 @@ class PathPlanner:
 
     def __init__(self, task: DrivingTask, settings: OracleSettings) -> None:
         self.task, self.settings = task, settings
-        grid = task.spec.require_map_grid()
+        grid = task.map_grid
         x, y = grid.cell_centres()
         self.centres = np.stack([x, y], axis=-1)
         self.cell = (grid.high[0] - grid.low[0]) / grid.size[1]

@@ -26,7 +26,7 @@ def render_top_down(task: DrivingTask, size: int = 300) -> np.ndarray:
     (its front quarter highlighted to show the heading), in the occupancy map's world frame."""
     if not isinstance(size, int) or size < 16:
         raise ValueError(f"render size must be an integer >= 16, got {size!r}")
-    world = task.spec.require_map_grid()
+    world = task.map_grid
     grid = MapGrid(low=world.low, high=world.high, size=(size, size),
                    goal_radius=task.config.success_radius)
     image = np.empty((size, size, 3), dtype=np.uint8)

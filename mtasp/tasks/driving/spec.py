@@ -29,6 +29,10 @@ class DrivingConfig:
     map_size: int = 75
     coverage_bins: int = 50
     state_cache: int = 256      # parsed layouts and their map channels kept per task (LRU)
+    maps: bool = True
+    """Draw the occupancy map into every observation. False: vector observations only, and a spec
+    without the map, for learners that never read it (``network.map_encoder: none``); the task
+    still knows its grid (``DrivingTask.map_grid``) for the oracle, renders and videos."""
 
     def __post_init__(self) -> None:
         if not self.control_dt > 0 or self.substeps < 1 or self.solver_iterations < 1:
@@ -46,12 +50,20 @@ def driving_spec(name: str, arena: Arena, config: DrivingConfig | None = None,
     observation = ArraySpec((8,), np.float32, low=[-v for v in high], high=high)
     goal = ArraySpec((2,), np.float32, low=-arena.interior, high=arena.interior)
     action = ArraySpec((2,), np.float32, low=[0.0, -car.max_steer], high=[1.0, car.max_steer])
-    size = config.map_size
-    grid = MapGrid(low=(-half, -half), high=(half, half), size=(size, size),
-                   goal_radius=config.success_radius)
-    occupancy = ArraySpec((len(MAP_CHANNELS), size, size), np.uint8, low=0, high=1)
+    if not config.maps:
+        return TaskSpec(name=name, observation=observation, goal=goal, action=action, success_reward=5.0)
+    grid = driving_map_grid(arena, config)
+    occupancy = ArraySpec((len(MAP_CHANNELS), *grid.size), np.uint8, low=0, high=1)
     return TaskSpec(name=name, observation=observation, goal=goal, action=action,
                     occupancy_map=occupancy, map_grid=grid, success_reward=5.0)
+
+
+def driving_map_grid(arena: Arena, config: DrivingConfig) -> MapGrid:
+    """The occupancy map's geometry: ``map_size`` square cells over the arena, goal disks of
+    ``success_radius``."""
+    half, size = arena.map_half, config.map_size
+    return MapGrid(low=(-half, -half), high=(half, half), size=(size, size),
+                   goal_radius=config.success_radius)
 
 
 def _dynamic_bounds(car: CarParams) -> tuple[float, float, float, float]:

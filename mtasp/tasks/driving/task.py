@@ -43,7 +43,7 @@ from mtasp.tasks.driving.arena import Arena, Layout
 from mtasp.tasks.driving.car import CarParams
 from mtasp.tasks.driving.car_body import Car
 from mtasp.tasks.driving.geometry import rasterize_box, rasterize_boxes
-from mtasp.tasks.driving.spec import MAP_CHANNELS, DrivingConfig, driving_spec
+from mtasp.tasks.driving.spec import MAP_CHANNELS, DrivingConfig, driving_map_grid, driving_spec
 
 WALL_HEIGHT = 0.5
 LAYOUT_ATTEMPTS = 100
@@ -81,7 +81,8 @@ class DrivingTask(GoalTask):
         if low is None or high is None:
             raise ValueError(f"task '{name}': the driving observation must be bounded")
         self._vector_bounds = (low, high)
-        self._grid = self.spec.require_map_grid()  # a driving task always has its map
+        # The map's geometry, whether or not observations carry the map (DrivingConfig.maps).
+        self.map_grid = self._grid = driving_map_grid(arena, config)
         self.coverage_grid = CoverageGrid(low=np.full(2, -arena.interior), high=np.full(2, arena.interior),
                                           bins=(config.coverage_bins, config.coverage_bins))
         self._rng = np.random.default_rng(seed)
@@ -200,7 +201,8 @@ class DrivingTask(GoalTask):
             self._goal_channel = np.zeros(self._grid.size, dtype=np.uint8)
         else:
             self._goal = check_goal(goal, self.spec.goal)
-            self._goal_channel = self._grid.disk(self._goal)
+            if self.config.maps:
+                self._goal_channel = self._grid.disk(self._goal)
 
     def step(self, action: np.ndarray) -> TaskObservation:
         throttle, steering = check_action(action, self.spec.action)
@@ -217,14 +219,17 @@ class DrivingTask(GoalTask):
                           dtype=np.float32)
         low, high = self._vector_bounds
         np.minimum(np.maximum(vector, low, out=vector), high, out=vector)  # np.clip's result, faster
+        return TaskObservation(vector=vector, achieved_goal=vector[:2].copy(),
+                               desired_goal=None if self._goal is None else self._goal.copy(),
+                               occupancy_map=self._draw_map(layout) if self.config.maps else None)
+
+    def _draw_map(self, layout: _LayoutCache) -> np.ndarray:
         maps = np.empty((len(MAP_CHANNELS), *self._grid.size), dtype=np.uint8)
         maps[0] = 0
         rasterize_box(self._grid, maps[0], *self._car_box())  # the car, as rasterize_boxes(footprint())
         maps[1] = layout.obstacle_channel
         maps[2] = self._goal_channel
-        return TaskObservation(vector=vector, achieved_goal=vector[:2].copy(),
-                               desired_goal=None if self._goal is None else self._goal.copy(),
-                               occupancy_map=maps)
+        return maps
 
     def achieved_goal(self) -> np.ndarray:
         return np.asarray(self._state[:2], dtype=np.float32)

@@ -56,7 +56,7 @@ def teacher_goals(task: DrivingTask, state: StartState, teachers: Sequence[Actor
 
 
 def _pixel(task: DrivingTask, point: np.ndarray, size: int) -> tuple[float, float]:
-    grid = task.spec.require_map_grid()
+    grid = task.map_grid
     x = (point[0] - grid.low[0]) / (grid.high[0] - grid.low[0]) * size
     y = (grid.high[1] - point[1]) / (grid.high[1] - grid.low[1]) * size
     return float(x), float(y)
@@ -71,7 +71,7 @@ def draw_frame(task: DrivingTask, size: int, caption: str, goals: Sequence[np.nd
     if len(trail) > 1:
         points = [_pixel(task, p, size) for p in trail]
         draw.line([(x, y + CAPTION_HEIGHT) for x, y in points], fill=TRAIL, width=1)
-    grid = task.spec.require_map_grid()
+    grid = task.map_grid
     radius = task.config.success_radius / (grid.high[0] - grid.low[0]) * size
     for k, goal in enumerate(goals):
         x, y = _pixel(task, goal, size)
