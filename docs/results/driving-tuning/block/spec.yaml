@@ -7,6 +7,8 @@
 #   mtasp experiment run docs/results/driving-tuning/block/spec.yaml --jobs 2
 # The pilot (docs/results/driving-pilot/block: N4 at seed 101, 100 updates) is this spec's
 # N4-u100 at seed 101, on the same evaluation goals.
+# N4-u100-vector (added after the others ran) asks the issue's other lever: what does the map
+# add on block? It is N4-u100 learning from the state vector alone (network.map_encoder=none).
 name: driving-tuning-block
 preset: driving-block
 set:
@@ -21,3 +23,4 @@ configs:
   - {name: N1-u400, teachers: 1, set: [curriculum.student_updates_per_episode=400]}
   - {name: N4-u100, teachers: 4}
   - {name: N1-u100, teachers: 1}
+  - {name: N4-u100-vector, teachers: 4, set: [network.map_encoder=none]}
