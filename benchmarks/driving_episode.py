@@ -31,7 +31,7 @@ from common import write_json
 
 from mtasp.config.run import load_run_config
 from mtasp.learning.learner import MTASPLearner
-from mtasp.learning.loop import _Actors, _lane_tasks, _play_episode, collect_rollout
+from mtasp.learning.loop import _Actors, _lane_tasks, _play_episode, collect_rollout, task_options
 from mtasp.learning.policy import Policy
 from mtasp.roles import teacher_name
 from mtasp.seeding import derive_seed, generator
@@ -49,14 +49,15 @@ class Variant:
     def __init__(self, name: str, preset: str, overrides: list[str]) -> None:
         self.name, self.overrides = name, overrides
         self.config = load_run_config(preset, None, overrides).algorithm()
-        self.task = make_task(self.config.task)
+        options = task_options(self.config)  # vector-only: simulators that skip drawing the map
+        self.task = make_task(self.config.task, **options)
         self.learner = MTASPLearner(self.task.spec, self.config, success_fn=self.task.is_success)
         self.policies = {n: Policy(self.task.spec, a.role, self.config.network)
                          for n, a in self.learner.agents.items()}
         self.rng = generator(self.config.seed, "in-process-play")
         self.rows: list[dict] = []
         # lockstep: the loop's own actors, one simulator per rollout (none: one after another)
-        lanes = _lane_tasks(self.config, lambda: make_task(self.config.task), None)
+        lanes = _lane_tasks(self.config, lambda: make_task(self.config.task, **options), None)
         self.actors = _Actors(self.learner, lanes) if lanes else None
 
     def episode(self, index: int) -> dict:
