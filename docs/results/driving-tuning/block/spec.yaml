@@ -9,6 +9,7 @@
 # N4-u100 at seed 101, on the same evaluation goals.
 # N4-u100-vector (added after the others ran) asks the issue's other lever: what does the map
 # add on block? It is N4-u100 learning from the state vector alone (network.map_encoder=none).
+# N1-u100-vector was added once N4-u100-vector's seed 101 had run: does N matter without the map?
 name: driving-tuning-block
 preset: driving-block
 set:
@@ -24,3 +25,4 @@ configs:
   - {name: N4-u100, teachers: 4}
   - {name: N1-u100, teachers: 1}
   - {name: N4-u100-vector, teachers: 4, set: [network.map_encoder=none]}
+  - {name: N1-u100-vector, teachers: 1, set: [network.map_encoder=none]}
