@@ -64,8 +64,8 @@ class NetworkConfig(ConfigBase):
     map_encoder: Literal["pooled", "cnn", "none"] = "pooled"
     """Occupancy-map encoder: "pooled" (block max-pool, then linear or small convs; fast on a CPU),
     "cnn" (the authors' style of full-resolution strided CNN, kept for comparison), or "none": the
-    networks see the vector (and goal) alone, as on a vector task, and the buffers keep no maps.
-    The task still draws its map (for the Cogment observation, videos and the oracle)."""
+    networks see the vector (and goal) alone, as on a vector task, and the buffers keep no maps;
+    the in-process loop's simulators then skip drawing the map (through Cogment it is still sent)."""
     map_pool: int = 5
     """Block size of the "pooled" encoder's max-pool (75x75 -> 15x15 with 5)."""
     map_channels: tuple[int, ...] = ()
