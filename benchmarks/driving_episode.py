@@ -15,8 +15,9 @@ episode each in turn, so machine load hits them alike.
   lockstep, one batched forward pass per role per step (``mtasp.learning.rollouts``), and the
   agents of one architecture updated as one stacked computation (``mtasp.learning.stacked``);
 * ``vector-only``: ``affordable`` with ``network.map_encoder=none``: the networks see the state
-  vector (and goal) alone and the buffers keep no maps; the task still draws its map. Its
-  students learn differently, so read its costs per environment step and per update.
+  vector (and goal) alone, the buffers keep no maps, and the simulators skip drawing the map
+  (``loop.task_options``). Its students learn differently, so read its costs per environment
+  step and per update.
 
 Usage: ``python benchmarks/driving_episode.py [--task driving-block] [--episodes 3] [--json FILE]``.
 """

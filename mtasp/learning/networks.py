@@ -157,7 +157,8 @@ class ObservationEncoder(nn.Module):
 
     def __init__(self, spec: TaskSpec, role: str, config: NetworkConfig) -> None:
         super().__init__()
-        vector_size, map_channels = input_sizes(network_spec(spec, config), role)
+        spec = network_spec(spec, config)
+        vector_size, map_channels = input_sizes(spec, role)
         self.normalizer = RunningNormalizer(vector_size, config.normalize_clip, config.normalize_inputs)
         self.map_encoder = (MapEncoder(map_channels, network_map_shape(spec, map_block(config)), config)
                             if map_channels else None)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mtasp.roles import ROLES
 from mtasp.tasks.base import StartState
 
 
@@ -61,6 +62,6 @@ class Rollout:
 def without_maps(rollout: Rollout) -> Rollout:
     """``rollout`` with no maps in its phases (for learners that see the vector alone)."""
     phases = {name: dataclasses.replace(phase, maps=None)
-              for name in ("teacher", "student", "intern")
+              for name in ROLES
               if (phase := getattr(rollout, name)) is not None and phase.maps is not None}
     return dataclasses.replace(rollout, **phases) if phases else rollout

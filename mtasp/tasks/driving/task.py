@@ -9,7 +9,7 @@ sin(yaw), cos(yaw), forward and lateral speed (m/s, car frame), yaw rate (rad/s)
 angle (rad), clipped to ``spec.observation``'s bounds. The goal is the car's (x, y). The
 occupancy map is ``uint8[3, 75, 75]`` in the world frame over the arena and its walls:
 channel 0 the car's footprint, 1 every wall and obstacle, 2 the goal disk
-(``spec.map_grid.disk(goal)``; empty when no goal is set). It is drawn from the known
+(``map_grid.disk(goal)``; empty when no goal is set). It is drawn from the known
 geometry, no camera.
 
 Start states: :meth:`reset` draws a layout (obstacles and a collision-free spawn, car at rest)
@@ -82,17 +82,17 @@ class DrivingTask(GoalTask):
             raise ValueError(f"task '{name}': the driving observation must be bounded")
         self._vector_bounds = (low, high)
         # The map's geometry, whether or not observations carry the map (DrivingConfig.maps).
-        self.map_grid = self._grid = driving_map_grid(arena, config)
+        self.map_grid = driving_map_grid(arena, config)
         self.coverage_grid = CoverageGrid(low=np.full(2, -arena.interior), high=np.full(2, arena.interior),
                                           bins=(config.coverage_bins, config.coverage_bins))
         self._rng = np.random.default_rng(seed)
         self._client = pb.connect(pb.DIRECT)
         self._finalizer = weakref.finalize(self, _disconnect, self._client)
         self._build_world()
-        self._static_channel = rasterize_boxes(self._grid, arena.static_boxes)
+        self._static_channel = rasterize_boxes(self.map_grid, arena.static_boxes)
         self._cache: OrderedDict[bytes, _LayoutCache] = OrderedDict()
         self._goal: np.ndarray | None = None
-        self._goal_channel = np.zeros(self._grid.size, dtype=np.uint8)
+        self._goal_channel = np.zeros(self.map_grid.size, dtype=np.uint8)
         self._layout: _LayoutCache | None = None
 
     # -- world ---------------------------------------------------------------------------------
@@ -152,7 +152,7 @@ class DrivingTask(GoalTask):
             raise ValueError(f"start state has {len(layout.obstacles)} obstacles, this task has "
                              f"{len(self.obstacle_bodies)}")
         boxes = self.arena.obstacle_boxes(layout.obstacles)
-        channel = rasterize_boxes(self._grid, boxes, self._static_channel.copy())
+        channel = rasterize_boxes(self.map_grid, boxes, self._static_channel.copy())
         entry = self._cache[state.data] = _LayoutCache(layout, boxes, channel)
         if len(self._cache) > self.config.state_cache:
             self._cache.popitem(last=False)
@@ -198,11 +198,11 @@ class DrivingTask(GoalTask):
     def set_goal(self, goal: np.ndarray | None) -> None:
         if goal is None:
             self._goal = None
-            self._goal_channel = np.zeros(self._grid.size, dtype=np.uint8)
+            self._goal_channel = np.zeros(self.map_grid.size, dtype=np.uint8)
         else:
             self._goal = check_goal(goal, self.spec.goal)
             if self.config.maps:
-                self._goal_channel = self._grid.disk(self._goal)
+                self._goal_channel = self.map_grid.disk(self._goal)
 
     def step(self, action: np.ndarray) -> TaskObservation:
         throttle, steering = check_action(action, self.spec.action)
@@ -224,9 +224,9 @@ class DrivingTask(GoalTask):
                                occupancy_map=self._draw_map(layout) if self.config.maps else None)
 
     def _draw_map(self, layout: _LayoutCache) -> np.ndarray:
-        maps = np.empty((len(MAP_CHANNELS), *self._grid.size), dtype=np.uint8)
+        maps = np.empty((len(MAP_CHANNELS), *self.map_grid.size), dtype=np.uint8)
         maps[0] = 0
-        rasterize_box(self._grid, maps[0], *self._car_box())  # the car, as rasterize_boxes(footprint())
+        rasterize_box(self.map_grid, maps[0], *self._car_box())  # the car, as rasterize_boxes(footprint())
         maps[1] = layout.obstacle_channel
         maps[2] = self._goal_channel
         return maps
