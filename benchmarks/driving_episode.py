@@ -17,9 +17,16 @@ episode each in turn, so machine load hits them alike.
 * ``vector-only``: ``affordable`` with ``network.map_encoder=none``: the networks see the state
   vector (and goal) alone, the buffers keep no maps, and the simulators skip drawing the map
   (``loop.task_options``). Its students learn differently, so read its costs per environment
-  step and per update.
+  step and per update;
+* ``rigid``: ``vector-only`` with ``simulation.static_bodies=rigid``: the ground, walls and
+  obstacles as static rigid bodies, which PyBullet's multibody solver skips. Contacts differ from
+  the default's in the last bits, so read its costs per environment step too.
 
-Usage: ``python benchmarks/driving_episode.py [--task driving-block] [--episodes 3] [--json FILE]``.
+``--variants`` picks some (``vector-only,rigid`` measures the last lever alone); the ratios need
+their pairs.
+
+Usage: ``python benchmarks/driving_episode.py [--task driving-block] [--episodes 3] [--variants A,B]
+[--json FILE]``.
 """
 
 from __future__ import annotations
@@ -42,6 +49,8 @@ BEFORE = ["curriculum.teacher_steps=100", "curriculum.student_steps=100", "td3.d
 BEFORE_RACETRACK = ["curriculum.teacher_steps=150", "curriculum.student_steps=150", "td3.discount=0.98"]
 ONE_BY_ONE = ["lockstep_rollouts=false", "stack_updates=false"]   # the loop as issue 12 found it
 VECTOR_ONLY = ["network.map_encoder=none"]
+RIGID = [*VECTOR_ONLY, "simulation.static_bodies=rigid"]
+VARIANTS = ("before", "validated", "affordable", "vector-only", "rigid")
 
 
 class Variant:
@@ -130,32 +139,51 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="driving-block", choices=["driving-block", "driving-racetrack"])
     parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--variants", default=",".join(VARIANTS), help=f"some of {', '.join(VARIANTS)}")
     parser.add_argument("--json", help="write the results to this file")
     args = parser.parse_args()
     before = BEFORE if args.task == "driving-block" else BEFORE_RACETRACK
-    variants = [Variant("before", args.task, [*before, *ONE_BY_ONE]),
-                Variant("validated", args.task, ONE_BY_ONE), Variant("affordable", args.task, []),
-                Variant("vector-only", args.task, VECTOR_ONLY)]
+    overrides = {"before": [*before, *ONE_BY_ONE], "validated": ONE_BY_ONE, "affordable": [],
+                 "vector-only": VECTOR_ONLY, "rigid": RIGID}
+    names = args.variants.split(",")
+    unknown = sorted(set(names) - set(VARIANTS))
+    if unknown:
+        parser.error(f"--variants: unknown {unknown}; known: {', '.join(VARIANTS)}")
+    variants = [Variant(name, args.task, overrides[name]) for name in VARIANTS if name in names]
     for index in range(args.episodes):
         for variant in variants:
             variant.rows.append(variant.episode(index))
     report = {"task": args.task, "variants": {v.name: v.summary() for v in variants}}
-    old, new, now = (report["variants"][n]["median_per_episode"]["episode_s"]
-                     for n in ("before", "validated", "affordable"))
-    report["validated_over_before_wall"] = new / old
-    report["validated_over_affordable_wall"] = new / now  # what lockstep + stacking save per episode
-    report["affordable_over_vector_only"] = _per_unit_ratios(report["variants"]["affordable"],
-                                                             report["variants"]["vector-only"])
+    _add_ratios(report)
     for name, summary in report["variants"].items():
         m = summary["median_per_episode"]
         print(f"{name:11s} env steps {m['teacher_env_steps'] + m['student_env_steps']:6.0f}  "
               f"updates {m['student_updates'] + m['teacher_updates']:4.0f}  "
               f"rollouts {m['rollouts_s']:6.2f} s  "
               f"updates {m['updates_s']:6.2f} s  8k episodes {summary['hours_per_8000_episodes']:5.1f} h")
-    ratios = report["affordable_over_vector_only"]
-    print(f"vector-only against affordable: {ratios['rollout_s_per_env_step']:.2f}x cheaper "
-          f"per rollout step, {ratios['updates_s_per_update']:.2f}x per update")
+    for key in ("affordable_over_vector_only", "vector_only_over_rigid"):
+        if key in report:
+            ratios = report[key]
+            print(f"{key}: {ratios['rollout_s_per_env_step']:.2f}x cheaper per rollout step, "
+                  f"{ratios['updates_s_per_update']:.2f}x per update")
     write_json(args.json, report)
+
+
+def _add_ratios(report: dict) -> None:
+    """The side-by-side ratios whose variants both ran."""
+    runs = report["variants"]
+
+    def wall(name: str) -> float:
+        return runs[name]["median_per_episode"]["episode_s"]
+
+    if {"before", "validated"} <= set(runs):
+        report["validated_over_before_wall"] = wall("validated") / wall("before")
+    if {"validated", "affordable"} <= set(runs):  # what lockstep + stacking save per episode
+        report["validated_over_affordable_wall"] = wall("validated") / wall("affordable")
+    if {"affordable", "vector-only"} <= set(runs):
+        report["affordable_over_vector_only"] = _per_unit_ratios(runs["affordable"], runs["vector-only"])
+    if {"vector-only", "rigid"} <= set(runs):
+        report["vector_only_over_rigid"] = _per_unit_ratios(runs["vector-only"], runs["rigid"])
 
 
 if __name__ == "__main__":

@@ -5,7 +5,11 @@ the same start states and goals a student is scored on), through the ordinary ``
 with a long horizon; the success rate at every shorter horizon is read off the steps each win
 took. This is how the presets' ``student_steps`` were chosen (docs/driving.md).
 
-Usage: ``python benchmarks/driving_oracle.py [--goals 200] [--seed 0] [--json FILE]``.
+``--static-bodies rigid`` measures the tasks with their walls and obstacles as static rigid
+bodies (``DrivingConfig.static_bodies``), whose contacts differ from the default's in the last bits.
+
+Usage: ``python benchmarks/driving_oracle.py [--goals 200] [--seed 0] [--static-bodies multibody]
+[--json FILE]``.
 """
 
 from __future__ import annotations
@@ -20,14 +24,15 @@ from mtasp.learning.policy import RandomPolicy
 from mtasp.seeding import generator
 from mtasp.tasks.catalog import make_task
 from mtasp.tasks.driving.oracle import OracleDriver, success_rate
+from mtasp.tasks.driving.spec import STATIC_BODIES
 from mtasp.trial.plan import evaluation_seed_set
 
 TASKS = ("driving-block", "driving-racetrack")
 HORIZONS = (100, 150, 200, 251, 300, 350, 376, 400, 450, 500, 600)
 
 
-def measure(task_name: str, goals: int, seed: int, longest: int) -> dict:
-    task = make_task(task_name)
+def measure(task_name: str, goals: int, seed: int, longest: int, static_bodies: str) -> dict:
+    task = make_task(task_name, static_bodies=static_bodies)
     seeds = evaluation_seed_set(seed, goals)
     result = {}
     random_policy = RandomPolicy(task.spec, generator(seed, "actions"))
@@ -51,10 +56,13 @@ def main() -> None:
     parser.add_argument("--goals", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0, help="the run seed whose evaluation set is played")
     parser.add_argument("--longest", type=int, default=max(HORIZONS))
+    parser.add_argument("--static-bodies", choices=STATIC_BODIES, default="multibody",
+                        help="how PyBullet holds the walls and obstacles (DrivingConfig.static_bodies)")
     parser.add_argument("--json", help="write the results to this file")
     args = parser.parse_args()
-    report = {"goals": args.goals, "seed": args.seed, "control_hz": 30,
-              "tasks": {name: measure(name, args.goals, args.seed, args.longest) for name in TASKS}}
+    report = {"goals": args.goals, "seed": args.seed, "control_hz": 30, "static_bodies": args.static_bodies,
+              "tasks": {name: measure(name, args.goals, args.seed, args.longest, args.static_bodies)
+                        for name in TASKS}}
     for name, rows in report["tasks"].items():
         for driver, row in rows.items():
             cells = "  ".join(f"{h}:{v:.2f}" for h, v in row["success_at"].items())

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import cogment
 
+from mtasp.config.algorithm import simulation_options
 from mtasp.config.base import to_dict
 from mtasp.config.run import RunConfig
 from mtasp.learning.rewards import RewardTable
@@ -70,7 +71,7 @@ def trial_parameters(plan: TrialPlan, config: RunConfig, spec: TaskSpec, run_id:
         properties=properties,
         environment_name=ENVIRONMENT_NAME, environment_endpoint=endpoints.environment,
         environment_implementation="turn",
-        environment_config=codec.encode_env_config(config.task, turn, trial),
+        environment_config=codec.encode_env_config(config.task, turn, trial, _task_options_json(config)),
         datalog_endpoint=endpoints.datalog,
         max_steps=c.teacher_steps + 2 * c.student_steps + 2,
         max_inactivity=config.launcher.max_inactivity_s,
@@ -82,7 +83,8 @@ def _actor(plan: TrialPlan, config: RunConfig, run_id: str, endpoints: Endpoints
            role: str, agent: str) -> cogment.ActorParameters:
     """The actor in ``role``'s seat, playing ``agent``'s model (the intern may sit in the student's seat)."""
     actor_config = pb.ActorConfig(
-        run_id=run_id, task=config.task, task_options_json="{}", model_id=model_id(run_id, agent),
+        run_id=run_id, task=config.task, task_options_json=_task_options_json(config),
+        model_id=model_id(run_id, agent),
         teacher_index=plan.teacher_index, deterministic=plan.mode == "eval",
         exploration_sigma=config.td3.exploration_sigma, seed=plan.actor_seed(config.seed, role),
         min_policy_version=announcement.versions.get(agent, 0),
@@ -90,6 +92,11 @@ def _actor(plan: TrialPlan, config: RunConfig, run_id: str, endpoints: Endpoints
     )
     return cogment.ActorParameters(cog_settings, class_name=role, name=role, endpoint=endpoints.actors,
                                    implementation=role, config=actor_config)
+
+
+def _task_options_json(config: RunConfig) -> str:
+    """The run's simulation settings as the task constructor options every trial's simulator takes."""
+    return json.dumps(simulation_options(config.simulation), sort_keys=True)
 
 
 def _intern_client(plan: TrialPlan, config: RunConfig, run_id: str, endpoints: Endpoints,

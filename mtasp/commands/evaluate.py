@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from mtasp.learning.loop import evaluate
+    from mtasp.learning.loop import evaluate, task_options
     from mtasp.tasks.catalog import make_task
 
     config, driver_name = _config(args)
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--episodes must be >= 1, got {episodes}")
     if args.video is not None and (config.task not in DRIVING_TASKS or args.video.suffix.lower() != ".gif"):
         raise UserError(f"--video: GIFs of driving tasks only (FILE.gif), not {config.task} / {args.video}")
-    task = make_task(config.task)
+    task = make_task(config.task, **task_options(config))
     driver, teachers = _driver(args, config, task)
     seeds = evaluation_turn_seeds(args, config, episodes)
     rate = evaluate(task, driver, episodes, config.curriculum.student_steps, seeds)

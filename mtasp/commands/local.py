@@ -109,7 +109,7 @@ def run_scripted_policy(config: RunConfig, run_dir: Path, which: str = RANDOM_PO
     """Evaluate a scripted policy (``random_policy`` or ``oracle``) on ``config``'s evaluation goals;
     one eval.csv row in ``run_dir``."""
     from mtasp.learning.learner import MTASPLearner
-    from mtasp.learning.loop import evaluate
+    from mtasp.learning.loop import evaluate, task_options
     from mtasp.learning.policy import Actor, RandomPolicy
     from mtasp.run.local import LocalRunFolder
     from mtasp.run.metrics import budget_axes
@@ -118,7 +118,7 @@ def run_scripted_policy(config: RunConfig, run_dir: Path, which: str = RANDOM_PO
     from mtasp.tasks.oracle import make_oracle
     from mtasp.trial.plan import evaluation_seeds
 
-    task = make_task(config.task)
+    task = make_task(config.task, **task_options(config))
     c = config.curriculum
     folder = LocalRunFolder(run_dir, config, task)
     folder.start(MTASPLearner(task.spec, config, success_fn=task.is_success))

@@ -4,7 +4,14 @@
 field docs, read tracking); ``algorithm`` the MT-ASP settings.
 """
 
-from mtasp.config.algorithm import BufferConfig, CurriculumConfig, MTASPConfig, NetworkConfig, TD3Config
+from mtasp.config.algorithm import (
+    BufferConfig,
+    CurriculumConfig,
+    MTASPConfig,
+    NetworkConfig,
+    SimulationConfig,
+    TD3Config,
+)
 from mtasp.config.base import (
     ConfigBase,
     ConfigError,
@@ -23,6 +30,6 @@ from mtasp.config.base import (
 
 __all__ = [
     "BufferConfig", "ConfigBase", "ConfigError", "CurriculumConfig", "MTASPConfig", "NetworkConfig",
-    "ReadTracker", "TD3Config", "apply_overrides", "field_docs", "from_dict", "leaf_paths", "load_config",
-    "parse_override", "read_file", "save_config", "to_dict", "unwrap",
+    "ReadTracker", "SimulationConfig", "TD3Config", "apply_overrides", "field_docs", "from_dict",
+    "leaf_paths", "load_config", "parse_override", "read_file", "save_config", "to_dict", "unwrap",
 ]

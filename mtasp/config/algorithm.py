@@ -183,6 +183,26 @@ class CurriculumConfig(ConfigBase):
 
 
 @dataclass(frozen=True)
+class SimulationConfig(ConfigBase):
+    """Settings of the run's simulators that change what they simulate, so every simulator of a run
+    takes them: the in-process loop's, the environment service's, the live intern's and
+    ``mtasp eval``'s (:func:`simulation_options`)."""
+
+    static_bodies: Literal["multibody", "rigid"] = "multibody"
+    """Driving tasks: how PyBullet holds the ground, walls and obstacles
+    (``DrivingConfig.static_bodies``). "multibody", the default, is what every driving cell committed
+    before this option ran; "rigid" (static rigid bodies) makes a racetrack step about 25% cheaper,
+    and its wall contacts differ in the last bits, so a run made with one does not replay with the other."""
+
+
+def simulation_options(simulation: SimulationConfig) -> dict[str, str]:
+    """The task constructor options ``simulation`` gives: none at the defaults, so a default run
+    builds its tasks exactly as before the settings existed. (A function, not a method, so that a
+    :class:`~mtasp.config.base.ReadTracker` sees the fields it reads.)"""
+    return {} if simulation.static_bodies == "multibody" else {"static_bodies": simulation.static_bodies}
+
+
+@dataclass(frozen=True)
 class MTASPConfig(ConfigBase):
     """One MT-ASP run: the task, the seed, and every algorithm setting."""
 
@@ -212,6 +232,8 @@ class MTASPConfig(ConfigBase):
     """Replay buffers."""
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     """Algorithm 1 settings."""
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    """What the task's simulators simulate (driving: how the static bodies are held)."""
 
     RANGES: ClassVar[dict[str, Range]] = {
         # 2**32 - 1: the largest seed every library the run seeds takes (numpy, torch, gymnasium).
@@ -223,3 +245,6 @@ class MTASPConfig(ConfigBase):
             self.fail("task", "must name a task of the catalog")
         if not _DEVICE.match(self.device):
             self.fail("device", f"expected a torch device such as cpu, cuda or cuda:1, got {self.device!r}")
+        if self.simulation.static_bodies != "multibody" and not self.task.startswith("driving-"):
+            self.fail("simulation.static_bodies", f"only driving tasks have static bodies to choose; "
+                                                  f"task '{self.task}' takes \"multibody\"")

@@ -201,12 +201,12 @@ class InternLearner:
         return await self.thread(self._observe, rollout)
 
     def _evaluate(self) -> float:
-        from mtasp.learning.loop import evaluate
+        from mtasp.learning.loop import evaluate, task_options
         from mtasp.tasks.catalog import make_task
         from mtasp.trial.plan import evaluation_seeds
 
         if self._task is None:
-            self._task = make_task(self.run.config.task)
+            self._task = make_task(self.run.config.task, **task_options(self.run.config))
         task = self._task
         c = self.run.config.curriculum
         seeds = evaluation_seeds(self.run.config.algorithm())

@@ -35,7 +35,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from mtasp.config.algorithm import CurriculumConfig, MTASPConfig
+from mtasp.config.algorithm import CurriculumConfig, MTASPConfig, simulation_options
 from mtasp.learning.learner import MTASPLearner
 from mtasp.learning.policy import Actor, Policy
 from mtasp.learning.rollouts import (
@@ -306,20 +306,25 @@ def _tasks(config: MTASPConfig, task: GoalTask | None,
     from mtasp.tasks.catalog import make_task
 
     if task is not None:
+        settings = simulation_options(config.simulation)
+        if settings:  # the given task was built without them
+            raise ValueError(f"simulation settings {settings} apply to the tasks the loop builds from "
+                             "config.task; pass no task, or leave them at their defaults")
         return task, factory
     options = task_options(config)
     return make_task(config.task, **options), factory or (lambda: make_task(config.task, **options))
 
 
-def task_options(config: MTASPConfig) -> dict[str, bool]:
-    """The constructor options of ``config.task`` for this run: a map task whose learners never
-    read the map (``network.map_encoder: none``) is built without drawing it, a fifth of a
-    driving step's cost."""
+def task_options(config: MTASPConfig) -> dict[str, str | bool]:
+    """The constructor options of ``config.task`` for this run's own simulators: its
+    ``simulation`` settings, and, for a map task whose learners never read the map
+    (``network.map_encoder: none``), no drawing of it (a fifth of a driving step's cost)."""
     from mtasp.tasks.catalog import task_spec
 
-    if config.network.map_encoder == "none" and task_spec(config.task).occupancy_map is not None:
-        return {"maps": False}
-    return {}
+    options: dict[str, str | bool] = dict(simulation_options(config.simulation))
+    if config.network.map_encoder == "none" and task_spec(config.task, **options).occupancy_map is not None:
+        options["maps"] = False
+    return options
 
 
 def _lane_tasks(config: MTASPConfig, factory: Callable[[], GoalTask] | None,

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from mtasp.atomic import atomic_write
+from mtasp.config.algorithm import simulation_options
 from mtasp.config.base import to_dict
 from mtasp.config.run import RunConfig
 from mtasp.learning.learner import MTASPLearner
@@ -82,7 +83,7 @@ class TrainerCore:
         self.report = report
         # Resuming: check the run folder against its checkpoint before anything is written to it.
         point = plan_resume(self.run_dir, config) if resume else None
-        self.task = make_task(config.task) if task is None else task
+        self.task = make_task(config.task, **simulation_options(config.simulation)) if task is None else task
         self.learner = MTASPLearner(self.task.spec, config.algorithm(), success_fn=self.task.is_success)
         # The phases this trainer learns from; a client intern's (docs/interns.md) are its own business.
         self.trained_roles: tuple[Role, ...] = ("teacher", *learners(config.curriculum.train_intern))

@@ -16,6 +16,7 @@ from mtasp.config import (
     MTASPConfig,
     NetworkConfig,
     ReadTracker,
+    SimulationConfig,
     TD3Config,
     apply_overrides,
     field_docs,
@@ -30,7 +31,7 @@ from mtasp.learning.loop import run_algorithm1
 from tests.learning.conftest import tiny_config
 from tests.learning.toy import ToyTask
 
-CLASSES = (MTASPConfig, TD3Config, NetworkConfig, BufferConfig, CurriculumConfig)
+CLASSES = (MTASPConfig, TD3Config, NetworkConfig, BufferConfig, CurriculumConfig, SimulationConfig)
 
 
 @pytest.mark.parametrize(("overrides", "message"), [
@@ -44,6 +45,10 @@ CLASSES = (MTASPConfig, TD3Config, NetworkConfig, BufferConfig, CurriculumConfig
     (["network.map_encoder=none", "network.map_channels=[8]"],
      "network.map_channels: the \"none\" encoder has no conv layers, got [8]"),
     (["network.hidden_sizes=[64, x]"], "network.hidden_sizes[1]: expected int"),
+    (["simulation.static_bodies=rigid"],  # the default task is FetchReach
+     "simulation.static_bodies: only driving tasks have static bodies to choose; task 'fetch-reach'"),
+    (["task=driving-block", "simulation.static_bodies=soft"],
+     "simulation.static_bodies: expected one of 'multibody', 'rigid'"),
     (["curriculum.train_intern=1"], "curriculum.train_intern: expected bool, got 1"),
     (["curriculum.beta=-1"], "curriculum.beta: must be in (0, 1000000], got -1.0"),
     (["td3=3"], "td3: expected a mapping"),

@@ -234,9 +234,13 @@ def test_a_vector_only_run_builds_its_map_tasks_without_maps() -> None:
     from mtasp.config import MTASPConfig, load_config
     from mtasp.learning.loop import task_options
 
-    def options(*overrides: str) -> dict[str, bool]:
+    def options(*overrides: str) -> dict[str, str | bool]:
         return task_options(load_config(MTASPConfig, None, list(overrides)))
 
     assert options("task=driving-racetrack", "network.map_encoder=none") == {"maps": False}
     assert options("task=driving-racetrack") == {}
     assert options("task=fetch-reach", "network.map_encoder=none") == {}   # no map to skip
+    # the simulation settings reach every simulator of the run, maps or not
+    assert options("task=driving-block", "simulation.static_bodies=rigid") == {"static_bodies": "rigid"}
+    assert options("task=driving-block", "simulation.static_bodies=rigid", "network.map_encoder=none") == {
+        "static_bodies": "rigid", "maps": False}

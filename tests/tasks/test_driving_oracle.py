@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mtasp.config.run import load_run_config
+from mtasp.learning.loop import task_options
 from mtasp.learning.policy import RandomPolicy
 from mtasp.seeding import generator
 from mtasp.tasks.base import TaskObservation
@@ -23,8 +24,10 @@ CEILING = {"driving-block": 0.9, "driving-racetrack": 0.8}
 
 @pytest.fixture(scope="module", params=sorted(CEILING))
 def task_and_horizon(request):
-    task = make_task(request.param)
-    yield task, load_run_config(request.param).curriculum.student_steps
+    config = load_run_config(request.param).algorithm()
+    # the preset's own simulation (racetrack: rigid walls)
+    task = make_task(config.task, **task_options(config))
+    yield task, config.curriculum.student_steps
     task.close()
 
 

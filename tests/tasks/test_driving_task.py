@@ -323,3 +323,30 @@ def test_a_task_without_maps_is_the_same_simulation_with_vector_observations(nam
     finally:
         drawn.close()
         bare.close()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_rigid_static_bodies_change_only_the_contacts(name: str) -> None:
+    """``static_bodies="rigid"``: the car drives the same bit for bit while it touches nothing (after
+    a contact, the last bits may differ: on the racetrack, a few seconds later), the walls still hold
+    it, and its rollouts are as exactly repeatable as the default's."""
+    default, rigid = make_task(name, seed=0), make_task(name, seed=0, static_bodies="rigid")
+    fresh = make_task(name, static_bodies="rigid")
+    try:
+        state = default.reset(seed=7)
+        actions = np.tile(np.float32([[1.0, 0.1]]), (300, 1))  # 10 s at full throttle: into the walls
+        reference, _ = rollout(default, state, actions)
+        vectors, _ = rollout(rigid, state, actions)
+        same = np.all(vectors == reference, axis=1)
+        assert same[:20].all()               # two thirds of a second of free driving
+        assert np.abs(vectors[:, :2]).max() < rigid.arena.interior  # the walls held the car
+        np.testing.assert_array_equal(rollout(rigid, state, actions)[0], vectors)
+        np.testing.assert_array_equal(rollout(fresh, state, actions)[0], vectors)
+    finally:
+        for task in (default, rigid, fresh):
+            task.close()
+
+
+def test_static_bodies_must_be_known() -> None:
+    with pytest.raises(ValueError, match="static_bodies must be one of multibody, rigid"):
+        make_task("driving-block", static_bodies="soft")

@@ -22,6 +22,12 @@ curriculum:
   # a car without reverse often has to go round the track. A random policy reaches 10% (from 376 on,
   # mostly goals just ahead of the spawn); the old 150 steps gave the oracle 30%.
   student_steps: 400
+simulation:
+  # The 76 wall boxes as static rigid bodies, which PyBullet's multibody solver skips: a racetrack
+  # step 25% cheaper, with the oracle's 87.5% at 400 steps and the random policy's 7.5% unchanged in
+  # kind (docs/results/driving-oracle-rigid.json). Contacts differ in the last bits from "multibody",
+  # which the grids made before this option pin to replay.
+  static_bodies: rigid
 launcher:
   trials_in_flight: 8
 checkpoint:

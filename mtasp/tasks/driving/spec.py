@@ -18,6 +18,9 @@ OBSERVATION_LAYOUT = ("x", "y", "sin_yaw", "cos_yaw", "forward_speed", "lateral_
 MAP_CHANNELS = ("car", "obstacles", "goal")
 
 
+STATIC_BODIES = ("multibody", "rigid")
+
+
 @dataclass(frozen=True)
 class DrivingConfig:
     """Simulation and task settings shared by every driving task."""
@@ -33,12 +36,22 @@ class DrivingConfig:
     """Draw the occupancy map into every observation. False: vector observations only, and a spec
     without the map, for learners that never read it (``network.map_encoder: none``); the task
     still knows its grid (``DrivingTask.map_grid``) for the oracle, renders and videos."""
+    static_bodies: str = "multibody"
+    """How PyBullet holds the ground, the walls and the obstacles (bodies that never move during a
+    step): ``multibody`` (each a massless ``btMultiBody``: the default, and what every driving cell committed
+    before this option ran) or
+    ``rigid`` (static rigid bodies, ``useMaximalCoordinates``): a racetrack step about 30% cheaper,
+    since the solver skips them, but wall contacts differ in the last bits, so runs made with one
+    do not replay with the other."""
 
     def __post_init__(self) -> None:
         if not self.control_dt > 0 or self.substeps < 1 or self.solver_iterations < 1:
             raise ValueError("control_dt must be > 0, substeps and solver_iterations >= 1")
         if not self.success_radius > 0 or self.map_size < 8 or self.state_cache < 1:
             raise ValueError("success_radius must be > 0, map_size >= 8 and state_cache >= 1")
+        if self.static_bodies not in STATIC_BODIES:
+            raise ValueError(f"static_bodies must be one of {', '.join(STATIC_BODIES)}, "
+                             f"got {self.static_bodies!r}")
 
 
 def driving_spec(name: str, arena: Arena, config: DrivingConfig | None = None,

@@ -96,6 +96,11 @@ class DrivingTask(GoalTask):
         self._layout: _LayoutCache | None = None
 
     # -- world ---------------------------------------------------------------------------------
+    @property
+    def _rigid(self) -> bool:
+        # Static rigid bodies leave the multibody solver (DrivingConfig.static_bodies).
+        return self.config.static_bodies == "rigid"
+
     def _build_world(self) -> None:
         c, cfg = self._client, self.config
         pb.setGravity(0, 0, -9.81, physicsClientId=c)
@@ -106,7 +111,7 @@ class DrivingTask(GoalTask):
                                      numSolverIterations=cfg.solver_iterations,
                                      deterministicOverlappingPairs=1, physicsClientId=c)
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
-        self.ground_body = pb.createMultiBody(0, plane, physicsClientId=c)
+        self.ground_body = pb.createMultiBody(0, plane, useMaximalCoordinates=self._rigid, physicsClientId=c)
         self.wall_bodies = [self._static_box(box) for box in self.arena.static_boxes]
         # Obstacles are fixed bodies moved at each reset: one shape, parked outside until then.
         half = [*self.arena.obstacle_half, WALL_HEIGHT / 2]
@@ -115,7 +120,7 @@ class DrivingTask(GoalTask):
                                       physicsClientId=c)
         self.obstacle_bodies = [
             pb.createMultiBody(0, shape, visual, basePosition=[100.0 + 5 * i, 100.0, WALL_HEIGHT / 2],
-                               physicsClientId=c)
+                               useMaximalCoordinates=self._rigid, physicsClientId=c)
             for i in range(self.arena.n_obstacles)]
         self.car = Car(c, self.car_params)
 
@@ -127,7 +132,8 @@ class DrivingTask(GoalTask):
         visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=WALL_RGBA,
                                       physicsClientId=self._client)
         return pb.createMultiBody(0, shape, visual, basePosition=[cx, cy, WALL_HEIGHT / 2],
-                                  baseOrientation=_quaternion(yaw), physicsClientId=self._client)
+                                  baseOrientation=_quaternion(yaw), useMaximalCoordinates=self._rigid,
+                                  physicsClientId=self._client)
 
     def _sample_layout(self, seed: int) -> Layout:
         # Separate streams (mtasp.seeding): the obstacles never depend on how many spawn

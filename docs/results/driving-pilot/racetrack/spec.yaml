@@ -5,6 +5,7 @@ name: driving-pilot-racetrack
 preset: driving-racetrack
 set:
   - curriculum.episodes=300
+  - simulation.static_bodies=multibody   # as made: the preset's rigid walls came later
 goals_per_episode: 16
 seeds: [101]
 configs:

@@ -16,6 +16,7 @@ set:
   - curriculum.eval_episodes=100
   - curriculum.eval_seed=20261215
   - checkpoint.every=25          # a killed cell loses at most 25 episodes
+  - simulation.static_bodies=multibody   # as made: the preset's rigid walls came later
 goals_per_episode: 16
 seeds: [1, 2, 3, 4, 5]
 tuning_seeds: [101, 102]
