@@ -18,8 +18,9 @@ episode each in turn, so machine load hits them alike.
   vector (and goal) alone, the buffers keep no maps, and the simulators skip drawing the map
   (``loop.task_options``). Its students learn differently, so read its costs per environment
   step and per update;
-* ``rigid``: ``vector-only`` with ``simulation.static_bodies=rigid``: the ground, walls and
-  obstacles as static rigid bodies, which PyBullet's multibody solver skips. Contacts differ from
+* ``rigid``: ``vector-only`` with ``simulation.static_bodies=rigid`` (the racetrack preset's now;
+  every other variant pins ``multibody``): the ground, walls and obstacles as static rigid bodies,
+  which PyBullet's multibody solver skips. Contacts differ from
   the default's in the last bits, so read its costs per environment step too.
 
 ``--variants`` picks some (``vector-only,rigid`` measures the last lever alone); the ratios need
@@ -48,8 +49,9 @@ from mtasp.tasks.catalog import make_task
 BEFORE = ["curriculum.teacher_steps=100", "curriculum.student_steps=100", "td3.discount=0.98"]
 BEFORE_RACETRACK = ["curriculum.teacher_steps=150", "curriculum.student_steps=150", "td3.discount=0.98"]
 ONE_BY_ONE = ["lockstep_rollouts=false", "stack_updates=false"]   # the loop as issue 12 found it
-VECTOR_ONLY = ["network.map_encoder=none"]
-RIGID = [*VECTOR_ONLY, "simulation.static_bodies=rigid"]
+MULTIBODY = ["simulation.static_bodies=multibody"]  # every variant but the last, as they were measured
+VECTOR_ONLY = ["network.map_encoder=none", *MULTIBODY]
+RIGID = ["network.map_encoder=none", "simulation.static_bodies=rigid"]
 VARIANTS = ("before", "validated", "affordable", "vector-only", "rigid")
 
 
@@ -143,8 +145,8 @@ def main() -> None:
     parser.add_argument("--json", help="write the results to this file")
     args = parser.parse_args()
     before = BEFORE if args.task == "driving-block" else BEFORE_RACETRACK
-    overrides = {"before": [*before, *ONE_BY_ONE], "validated": ONE_BY_ONE, "affordable": [],
-                 "vector-only": VECTOR_ONLY, "rigid": RIGID}
+    overrides = {"before": [*before, *ONE_BY_ONE, *MULTIBODY], "validated": [*ONE_BY_ONE, *MULTIBODY],
+                 "affordable": MULTIBODY, "vector-only": VECTOR_ONLY, "rigid": RIGID}
     names = args.variants.split(",")
     unknown = sorted(set(names) - set(VARIANTS))
     if unknown:
