@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     report_parser.add_argument("--compare", action="append", default=[], metavar="A:B",
                                help="also tabulate A - B (final success, AUC, final coverage), paired by "
                                     "seed; NAME.intern is config NAME's live intern (repeatable)")
+    report_parser.add_argument("--against", action="append", default=[], metavar="NAME=FOLDER",
+                               help="another results folder (a grid on the same seeds and evaluation "
+                                    "goals), whose configs --compare names NAME/CONFIG (repeatable)")
     report_parser.add_argument("--spec", type=Path,
                                help="order configs as this spec does (default: RESULTS/../spec.yaml if "
                                     "there is one)")
@@ -66,7 +69,14 @@ def run(args: argparse.Namespace) -> int:
             if not sep or not a or not b:
                 raise UserError(f"--compare {text!r}: expected A:B, two config names")
             pairs.append((a, b))
-        print(write_report(args.results, args.out, pairs, _spec_order(args.spec, args.results)))
+        against = {}
+        for text in args.against:
+            name, sep, folder = text.partition("=")
+            if not sep or not name or "/" in name or not Path(folder).is_dir():
+                raise UserError(f"--against {text!r}: expected NAME=FOLDER, a name without '/' and a "
+                                "results folder")
+            against[name] = Path(folder)
+        print(write_report(args.results, args.out, pairs, _spec_order(args.spec, args.results), against))
         return 0
     return run_spec(args)
 

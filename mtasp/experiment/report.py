@@ -12,8 +12,9 @@ Writes next to the cell results (``RESULTS/``):
   says how many did.
 * with ``--compare A:B`` (repeatable), a table of differences A - B of final success,
   AUC and final goal coverage (where both have one: R2), paired by seed (the same seed of
-  both configs, evaluated on the same goals), each with the bootstrap CI of its mean: the
-  direct test of "A beats B";
+  both configs, evaluated on the same goals: checked), each with the bootstrap CI of its mean:
+  the direct test of "A beats B". With ``--against NAME=FOLDER``, ``NAME/CONFIG`` is a config
+  of another results folder (another grid on the same seeds and goals), for comparisons only;
 * ``report.json``: the same numbers, for scripts.
 * ``success_vs_episodes.png``, ``success_vs_env_steps.png``, ``success_vs_wall_s.png``: mean
   success with its CI band per config (interns dotted; the scripted random policy and oracle as flat lines);
@@ -119,17 +120,19 @@ def paired_differences(groups: dict[str, Cells], pairs: list[tuple[str, str]]) -
     """For each (A, B): the mean difference A - B over the seeds both have, with its CI.
 
     ``NAME.intern`` stands for the live intern of config NAME (e.g. ``N1-offline:N1.intern``).
+    A seed whose two cells were evaluated on different turns is an error, not a difference.
     """
     out = {}
     for a, b in pairs:
         left, right = _side(groups, a, f"{a}:{b}"), _side(groups, b, f"{a}:{b}")
         seeds = sorted(set(left) & set(right))
+        _check_same_turns(left, right, seeds, f"{a}:{b}")
         estimates = {key: mean_ci(_paired(left, right, seeds, key)) for key in PAIRED}
         out[f"{a} - {b}"] = {"seeds": seeds, **estimates}
     return out
 
 
-def _paired(left: dict[int, dict[str, float | None]], right: dict[int, dict[str, float | None]],
+def _paired(left: dict[int, dict[str, Any]], right: dict[int, dict[str, Any]],
             seeds: list[int], key: str) -> list[float]:
     """The per-seed differences left - right of ``key``, over the seeds where both have it."""
     out = []
@@ -140,7 +143,17 @@ def _paired(left: dict[int, dict[str, float | None]], right: dict[int, dict[str,
     return out
 
 
-def _side(groups: dict[str, Cells], name: str, pair: str) -> dict[int, dict[str, float | None]]:
+def _check_same_turns(left: dict[int, dict[str, Any]], right: dict[int, dict[str, Any]], seeds: list[int],
+                      pair: str) -> None:
+    for seed in seeds:
+        a, b = left[seed]["evaluated_on"], right[seed]["evaluated_on"]
+        if a is not None and b is not None and a != b:
+            raise UserError(f"--compare {pair}: at seed {seed} the two cells were evaluated on different "
+                            "turns (task, physics, horizon or evaluation seeds differ), so their "
+                            "difference is not paired")
+
+
+def _side(groups: dict[str, Cells], name: str, pair: str) -> dict[int, dict[str, Any]]:
     """Seed -> the PAIRED numbers of config ``name`` (or of its intern, ``NAME.intern``)."""
     config, intern = (name.removesuffix(".intern"), True) if name.endswith(".intern") else (name, False)
     if config not in groups:
@@ -150,8 +163,9 @@ def _side(groups: dict[str, Cells], name: str, pair: str) -> dict[int, dict[str,
         raise UserError(f"--compare {pair}: config '{config}' has no intern")
     prefix = "intern_" if intern else ""
     # an intern proposes no goals: coverage is the run's, compared only between runs
-    return {s["seed"]: {key: None if intern and key == "final_coverage" else s.get(prefix + key)
-                        for key in PAIRED} for s, _, _ in groups[config]}
+    return {s["seed"]: {"evaluated_on": s.get("evaluated_on"),
+                        **{key: None if intern and key == "final_coverage" else s.get(prefix + key)
+                           for key in PAIRED}} for s, _, _ in groups[config]}
 
 
 def differences_table(differences: dict[str, dict]) -> str:
@@ -287,11 +301,13 @@ def _write_png(figure: Figure, out: Path) -> None:
 
 
 def write_report(results: Path, out: Path | None = None, compare: list[tuple[str, str]] | None = None,
-                 order: list[str] | None = None) -> Path:
+                 order: list[str] | None = None, against: dict[str, Path] | None = None) -> Path:
     """Aggregate ``results`` into report.md, report.json and the plots (in ``out``, default ``results``).
 
     ``order``: the configs' order in tables and legends (the spec's; default: the order the
     cells' spec had when they ran, which a config added later to the spec may have shifted).
+    ``against``: name -> another results folder, whose configs ``compare`` may name as
+    ``NAME/CONFIG`` (they appear in the differences only).
     """
     found = read_results(results)
     if not found:
@@ -305,9 +321,9 @@ def write_report(results: Path, out: Path | None = None, compare: list[tuple[str
             f"Compute: {cpu / 3600:.2f} CPU hours in all (the in-process cells' own CPU time).\n",
             markdown_table(numbers)]
     if compare:
-        differences = paired_differences(groups, compare)
+        differences = paired_differences({**groups, **_other_grids(against or {})}, compare)
         numbers["differences"] = differences
-        text += ["## Paired differences\n", differences_table(differences)]
+        text += ["## Paired differences\n", *_against_note(against or {}), differences_table(differences)]
     atomic_write(out / "report.md", "\n".join(text).encode(), durable=False)
     atomic_write(out / "report.json", (json.dumps(numbers, indent=1, default=_plain) + "\n").encode(),
                  durable=False)
@@ -316,6 +332,22 @@ def write_report(results: Path, out: Path | None = None, compare: list[tuple[str
     plot_coverage(groups, out / "coverage_vs_goals.png")
     plot_summary({name: s for name, s in numbers.items() if name != "differences"}, out / "summary.png")
     return out / "report.md"
+
+
+def _other_grids(against: dict[str, Path]) -> dict[str, Cells]:
+    """The cells of each other results folder, their configs named ``NAME/CONFIG``."""
+    groups = {}
+    for name, folder in against.items():
+        found = read_results(folder)
+        if not found:
+            raise UserError(f"--against {name}={folder}: no finished cell (no */seed*/summary.json)")
+        groups.update({f"{name}/{config}": cells for config, cells in by_config(found).items()})
+    return groups
+
+
+def _against_note(against: dict[str, Path]) -> list[str]:
+    return [f"`{name}/CONFIG` is config CONFIG of `{folder}`, paired by seed on the same evaluation turns.\n"
+            for name, folder in against.items()]
 
 
 def _plain(value: Any) -> Any:

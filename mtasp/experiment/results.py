@@ -19,6 +19,7 @@ the work folder.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import shutil
@@ -26,10 +27,14 @@ from pathlib import Path
 from typing import Any
 
 from mtasp.atomic import atomic_write, replace_directory, staging_dir
+from mtasp.config.algorithm import simulation_options
+from mtasp.config.base import from_dict, read_file
+from mtasp.config.run import RunConfig
 from mtasp.experiment.spec import Cell
 from mtasp.experiment.stats import auc, sustained_index
 from mtasp.run.goal_dataset import ARCHIVE_NAME, FILE_NAME, archive_goal_dataset
 from mtasp.run.metrics import BUDGET_AXES, read_table
+from mtasp.trial.plan import evaluation_seeds
 
 SUMMARY = "summary.json"
 THRESHOLD = 0.9
@@ -105,15 +110,31 @@ Rows = list[dict[str, float]]
 
 
 def read_results(results: Path) -> list[tuple[dict[str, Any], Rows, Rows]]:
-    """Every finished cell under ``results``: (summary, evaluation rows, metrics rows)."""
+    """Every finished cell under ``results``: (summary, evaluation rows, metrics rows).
+
+    Each summary gains ``evaluated_on`` (:func:`evaluation_set` of the cell's config; None without
+    one), so that differences paired by seed can check that both sides played the same turns.
+    """
     found = []
     for path in sorted(results.glob(f"*/*/{SUMMARY}")):
         folder = path.parent
         if folder.name.startswith(".") or folder.parent.name.startswith("."):
             continue  # a result still being written (mtasp.atomic's staging folder)
         summary = json.loads(path.read_text())
+        config = folder / "config.yaml"
+        summary["evaluated_on"] = evaluation_set(config) if config.is_file() else None
         found.append((summary, _read_numbers(folder / "eval.csv"), _read_numbers(folder / "metrics.csv")))
     return found
+
+
+def evaluation_set(config_path: Path) -> str:
+    """A digest of what a cell's evaluations played: its task, the physics of its simulators, the
+    student's horizon and the evaluation turns' seeds (hence their start states and goals). Two
+    cells with the same digest were scored on the same turns, whatever else their configs set."""
+    config = from_dict(RunConfig, read_file(config_path)).algorithm()
+    played = [config.task, simulation_options(config.simulation), config.curriculum.student_steps,
+              evaluation_seeds(config).tolist()]
+    return hashlib.sha256(json.dumps(played, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def _read_numbers(path: Path) -> list[dict[str, float]]:

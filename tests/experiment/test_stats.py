@@ -123,3 +123,26 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     for name in ("success_vs_episodes.png", "success_vs_env_steps.png", "success_vs_wall_s.png",
                  "coverage_vs_goals.png", "summary.png"):
         assert (results / name).stat().st_size > 0
+
+
+def test_compare_against_another_grid_pairs_by_seed_on_the_same_turns_only(tmp_path: Path) -> None:
+    """``--against map=FOLDER``: ``map/CONFIG`` pairs with this grid's cells seed by seed, and a
+    pair evaluated on other turns (here another horizon) is refused, naming the seed."""
+    base, other, shifted = (tmp_path / name for name in ("base", "other", "shifted"))
+    config = GridConfig(name="N4", teachers=4)
+    for seed in range(3):
+        for results, curve, steps in ((base, [0.0, 0.8], 100), (other, [0.0, 0.5 + 0.1 * seed], 100),
+                                      (shifted, [0.0, 0.5], 50)):
+            run = _fake_run(tmp_path / "runs" / f"{results.name}{seed}", curve)
+            (run / "config.yaml").write_text(f"task: fetch-reach\nseed: {seed}\n"
+                                             f"curriculum:\n  student_steps: {steps}\n")
+            collect(Cell(config, seed, None, order=0), run, results / "N4" / f"seed{seed}")
+    write_report(base, compare=[("N4", "map/N4")], against={"map": other})
+    difference = json.loads((base / "report.json").read_text())["differences"]["N4 - map/N4"]
+    assert difference["seeds"] == [0, 1, 2]
+    assert difference["final_success"]["mean"] == pytest.approx(0.8 - 0.6)
+    assert "config CONFIG of" in (base / "report.md").read_text()
+    with pytest.raises(UserError, match="at seed 0 the two cells were evaluated on different turns"):
+        write_report(base, compare=[("N4", "short/N4")], against={"short": shifted})
+    with pytest.raises(UserError, match="no config 'map/N1'"):
+        write_report(base, compare=[("N4", "map/N1")], against={"map": other})
