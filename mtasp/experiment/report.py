@@ -149,7 +149,7 @@ def _check_same_turns(left: dict[int, dict[str, Any]], right: dict[int, dict[str
         a, b = left[seed]["evaluated_on"], right[seed]["evaluated_on"]
         if a is not None and b is not None and a != b:
             raise UserError(f"--compare {pair}: at seed {seed} the two cells were evaluated on different "
-                            "turns (task, physics, horizon or evaluation seeds differ), so their "
+                            "turns (task, horizon or evaluation seeds differ), so their "
                             "difference is not paired")
 
 

@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 from mtasp.atomic import atomic_write, replace_directory, staging_dir
-from mtasp.config.algorithm import simulation_options
 from mtasp.config.base import from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.experiment.spec import Cell
@@ -128,12 +127,12 @@ def read_results(results: Path) -> list[tuple[dict[str, Any], Rows, Rows]]:
 
 
 def evaluation_set(config_path: Path) -> str:
-    """A digest of what a cell's evaluations played: its task, the physics of its simulators, the
-    student's horizon and the evaluation turns' seeds (hence their start states and goals). Two
-    cells with the same digest were scored on the same turns, whatever else their configs set."""
+    """A digest of what a cell's evaluations played: its task, the student's horizon and the
+    evaluation turns' seeds (hence their start states and goals). Two cells with the same digest
+    were scored on the same turns, whatever else their configs set (the simulation's settings
+    included: like the networks, they are what a comparison compares)."""
     config = from_dict(RunConfig, read_file(config_path)).algorithm()
-    played = [config.task, simulation_options(config.simulation), config.curriculum.student_steps,
-              evaluation_seeds(config).tolist()]
+    played = [config.task, config.curriculum.student_steps, evaluation_seeds(config).tolist()]
     return hashlib.sha256(json.dumps(played, sort_keys=True).encode()).hexdigest()[:16]
 
 
