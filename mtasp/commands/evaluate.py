@@ -26,6 +26,7 @@ from mtasp.config.base import from_dict, read_file
 from mtasp.config.run import RunConfig
 from mtasp.errors import UserError
 from mtasp.run.core import CHECKPOINT_DIR
+from mtasp.tasks.catalog import DRIVING_TASKS
 
 if TYPE_CHECKING:
     import numpy as np
@@ -33,7 +34,6 @@ if TYPE_CHECKING:
     from mtasp.learning.policy import Actor
     from mtasp.tasks.base import GoalTask
 
-DRIVING_TASKS = ("driving-block", "driving-racetrack")
 SCRIPTED_TASKS = (*DRIVING_TASKS, "fetch-reach")  # the tasks with a preset and a scripted oracle
 
 

@@ -245,6 +245,8 @@ class MTASPConfig(ConfigBase):
             self.fail("task", "must name a task of the catalog")
         if not _DEVICE.match(self.device):
             self.fail("device", f"expected a torch device such as cpu, cuda or cuda:1, got {self.device!r}")
-        if self.simulation.static_bodies != "multibody" and not self.task.startswith("driving-"):
+        from mtasp.tasks.catalog import DRIVING_TASKS  # lazily: the catalog's package imports Gymnasium
+
+        if self.simulation.static_bodies != "multibody" and self.task not in DRIVING_TASKS:
             self.fail("simulation.static_bodies", f"only driving tasks have static bodies to choose; "
                                                   f"task '{self.task}' takes \"multibody\"")

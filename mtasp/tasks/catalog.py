@@ -23,6 +23,9 @@ _TASKS: dict[str, tuple[str, str, str]] = {
 }
 
 TASK_NAMES: tuple[str, ...] = tuple(_TASKS)
+# the PyBullet driving tasks: the ones with an occupancy map, static bodies and a video
+DRIVING_TASKS: tuple[str, ...] = tuple(name for name, (module, *_) in _TASKS.items()
+                                       if module == "mtasp.tasks.driving")
 
 # simulator module -> the extra of the package that installs it
 _EXTRAS = {"pybullet": "driving", "gymnasium_robotics": "robotics", "mujoco": "robotics"}

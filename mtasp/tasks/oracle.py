@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mtasp.errors import UserError
+from mtasp.tasks.catalog import DRIVING_TASKS
 
 if TYPE_CHECKING:
     from mtasp.learning.policy import Actor
@@ -44,7 +45,7 @@ class ReachOracle:
 
 def make_oracle(task: GoalTask) -> Actor:
     """The scripted oracle of ``task``; a clear error for a task that has none."""
-    if task.spec.name.startswith("driving-"):
+    if task.spec.name in DRIVING_TASKS:
         from mtasp.tasks.driving.oracle import OracleDriver  # needs PyBullet: imported only here
 
         return OracleDriver(task)

@@ -350,3 +350,14 @@ def test_rigid_static_bodies_change_only_the_contacts(name: str) -> None:
 def test_static_bodies_must_be_known() -> None:
     with pytest.raises(ValueError, match="static_bodies must be one of multibody, rigid"):
         make_task("driving-block", static_bodies="soft")
+
+
+def test_the_run_config_offers_exactly_the_tasks_static_bodies() -> None:
+    # The task layer validates on its own (it does not import the config), so the two lists are
+    # kept equal by hand; this is the check that they are.
+    from typing import get_args, get_type_hints
+
+    from mtasp.config.algorithm import SimulationConfig
+    from mtasp.tasks.driving.spec import STATIC_BODIES
+
+    assert get_args(get_type_hints(SimulationConfig)["static_bodies"]) == STATIC_BODIES

@@ -18,6 +18,8 @@ OBSERVATION_LAYOUT = ("x", "y", "sin_yaw", "cos_yaw", "forward_speed", "lateral_
 MAP_CHANNELS = ("car", "obstacles", "goal")
 
 
+# equal to the Literal of SimulationConfig.static_bodies (a test checks it): the task layer
+# does not import the config
 STATIC_BODIES = ("multibody", "rigid")
 
 
