@@ -23,6 +23,8 @@ Writes next to the cell results (``RESULTS/``):
   success and AUC of the student, the intern's final success (an offline config's student *is*
   an offline intern) and the final goal coverage, each a mean with its CI bar; the scripted
   floor and ceiling as lines.
+* with ``--compare``, ``differences.png``: each difference A - B (the claims at a glance), its
+  mean with its CI bar and every seed's own difference as a dot, against zero.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ AXES = {"episode": "episodes (equal goals and updates)", "env_steps": "environme
         "wall_s": "wall time (s)"}
 PLOT_FILES = {"episode": "success_vs_episodes.png", "env_steps": "success_vs_env_steps.png",
               "wall_s": "success_vs_wall_s.png"}
+DIFFERENCES_PLOT = "differences.png"
 SUSTAINED = "sustained_90"
 PAIRED = ("final_success", "auc_episodes", "final_coverage")  # the numbers --compare differences
 
@@ -127,14 +130,16 @@ def paired_differences(groups: dict[str, Cells], pairs: list[tuple[str, str]]) -
         left, right = _side(groups, a, f"{a}:{b}"), _side(groups, b, f"{a}:{b}")
         seeds = sorted(set(left) & set(right))
         _check_same_turns(left, right, seeds, f"{a}:{b}")
-        estimates = {key: mean_ci(_paired(left, right, seeds, key)) for key in PAIRED}
-        out[f"{a} - {b}"] = {"seeds": seeds, **estimates}
+        values = {key: _paired(left, right, seeds, key) for key in PAIRED}
+        out[f"{a} - {b}"] = {"seeds": seeds, **{key: mean_ci(v) for key, v in values.items()},
+                             "per_seed": values}
     return out
 
 
 def _paired(left: dict[int, dict[str, Any]], right: dict[int, dict[str, Any]],
             seeds: list[int], key: str) -> list[float]:
-    """The per-seed differences left - right of ``key``, over the seeds where both have it."""
+    """The per-seed differences left - right of ``key``, over the seeds where both have it
+    (in seed order)."""
     out = []
     for seed in seeds:
         a, b = left[seed][key], right[seed][key]
@@ -273,6 +278,39 @@ def plot_summary(numbers: dict[str, dict[str, Any]], out: Path) -> None:
     _write_png(figure, out)
 
 
+DIFFERENCE_PANELS = (("final_success", "final success"), ("auc_episodes", "AUC over episodes"),
+                     ("final_coverage", "final goal coverage"))
+
+
+def plot_differences(differences: dict[str, dict], out: Path) -> None:
+    """Each paired difference A - B, one row per ``--compare``, one panel per number: the mean with
+    its 95% CI bar, every seed's difference as a dot just below it, and zero (no difference) as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(differences)
+    figure, axes = plt.subplots(1, len(DIFFERENCE_PANELS), sharey=True,
+                                figsize=(4 * len(DIFFERENCE_PANELS), 1.2 + 0.45 * len(names)))
+    for ax, (key, title) in zip(axes, DIFFERENCE_PANELS, strict=True):
+        for row, name in enumerate(names):
+            estimate, seeds = differences[name][key], differences[name]["per_seed"][key]
+            if not estimate.n:
+                continue
+            ax.errorbar([estimate.mean], [row], xerr=[[estimate.mean - estimate.low],
+                                                      [estimate.high - estimate.mean]],
+                        fmt="o", color="C0", capsize=4)
+            ax.plot(seeds, [row + 0.22] * len(seeds), ".", color="C3", markersize=5)  # just below its bar
+        ax.axvline(0.0, color="grey", linewidth=1)
+        ax.set_yticks(range(len(names)), names, fontsize=8)
+        ax.set(title=title, ylim=(len(names) - 0.5, -0.5))
+        ax.grid(alpha=0.3)
+    figure.suptitle("Paired differences A - B (mean, 95% bootstrap CI over seeds; red dots: each seed)")
+    figure.tight_layout()
+    _write_png(figure, out)
+
+
 def _summary_estimate(stats: dict[str, Any], key: str) -> Estimate | None:
     """``key`` of one config for the summary plot: an offline config's student is an intern."""
     if stats["kind"] == "offline":
@@ -331,6 +369,10 @@ def write_report(results: Path, out: Path | None = None, compare: list[tuple[str
         plot_axis(groups, axis, out / PLOT_FILES[axis])
     plot_coverage(groups, out / "coverage_vs_goals.png")
     plot_summary({name: s for name, s in numbers.items() if name != "differences"}, out / "summary.png")
+    if compare:
+        plot_differences(numbers["differences"], out / DIFFERENCES_PLOT)
+    else:  # a figure left by an earlier report with other compares would contradict this one
+        (out / DIFFERENCES_PLOT).unlink(missing_ok=True)
     return out / "report.md"
 
 

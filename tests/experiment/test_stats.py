@@ -106,6 +106,7 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     assert difference["seeds"] == [0, 1, 2, 3, 4]
     assert difference["final_success"]["mean"] == pytest.approx(1.0 - (0.6 + 4 * 0.91) / 5)
     assert difference["final_coverage"]["mean"] == pytest.approx(0.04 - 0.02)   # R2: paired by seed too
+    assert difference["per_seed"]["final_success"] == pytest.approx([1.0 - 0.6] + [1.0 - 0.91] * 4)
     gap = numbers["differences"]["rising.intern - rising"]
     assert (gap["final_success"]["mean"], gap["final_success"]["low"], gap["final_success"]["high"]) \
         == pytest.approx((-0.2, -0.2, -0.2))
@@ -121,8 +122,10 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     reordered = write_report(results, tmp_path / "reordered", order=["flaky", "rising"]).read_text()
     assert reordered.index("| flaky") < reordered.index("| rising")        # the spec's order now
     for name in ("success_vs_episodes.png", "success_vs_env_steps.png", "success_vs_wall_s.png",
-                 "coverage_vs_goals.png", "summary.png"):
+                 "coverage_vs_goals.png", "summary.png", "differences.png"):
         assert (results / name).stat().st_size > 0
+    write_report(results)                                                 # no --compare this time:
+    assert not (results / "differences.png").exists()                     # no stale differences figure
 
 
 def test_compare_against_another_grid_pairs_by_seed_on_the_same_turns_only(tmp_path: Path) -> None:
