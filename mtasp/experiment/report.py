@@ -3,15 +3,16 @@
 Writes next to the cell results (``RESULTS/``):
 
 * ``report.md``: the grid's total CPU time, then one row per config: seeds, final success,
-  AUC of the success curve over episodes, the budget to *sustained* 90% on the episode,
-  total-env-step (teacher plus student) and wall-time axes, final goal coverage, the
+  the mean success of the last 3 evaluations (``late_success``: the end of the run with less of
+  one evaluation's noise), AUC of the success curve over episodes, the budget to *sustained*
+  90% on the episode, total-env-step (teacher plus student) and wall-time axes, final goal coverage, the
   intern's final success and the student-intern gap (paired by seed), the budget spent by
   the end on every axis, and the CPU time of the config's cells. Each
   estimate is the mean over seeds with its 95% bootstrap CI (:mod:`mtasp.experiment.stats`).
   A budget to sustained 90% is given only where every seed sustains 90%; otherwise the table
   says how many did.
-* with ``--compare A:B`` (repeatable), a table of differences A - B of final success,
-  AUC and final goal coverage (where both have one: R2), paired by seed (the same seed of
+* with ``--compare A:B`` (repeatable), a table of differences A - B of final success, late
+  success, AUC and final goal coverage (where both have one: R2), paired by seed (the same seed of
   both configs, evaluated on the same goals: checked), each with the bootstrap CI of its mean:
   the direct test of "A beats B". With ``--against NAME=FOLDER``, ``NAME/CONFIG`` is a config
   of another results folder (another grid on the same seeds and goals), for comparisons only;
@@ -53,7 +54,9 @@ PLOT_FILES = {"episode": "success_vs_episodes.png", "env_steps": "success_vs_env
               "wall_s": "success_vs_wall_s.png"}
 DIFFERENCES_PLOT = "differences.png"
 SUSTAINED = "sustained_90"
-PAIRED = ("final_success", "auc_episodes", "final_coverage")  # the numbers --compare differences
+# the numbers --compare differences, with their column titles
+PAIRED = {"final_success": "final success", "late_success": "success, last 3 evaluations",
+          "auc_episodes": "AUC (episodes)", "final_coverage": "final coverage"}
 
 Rows = list[dict[str, float]]
 Cells = list[tuple[dict[str, Any], Rows, Rows]]
@@ -79,6 +82,7 @@ def config_stats(group: Cells) -> dict[str, Any]:
     summaries = [summary for summary, _, _ in group]
     stats: dict[str, Any] = {"seeds": [s["seed"] for s in summaries], "kind": summaries[0]["kind"]}
     stats["final_success"] = mean_ci([s["final_success"] for s in summaries])
+    stats["late_success"] = mean_ci([s["late_success"] for s in summaries])
     stats["auc_episodes"] = mean_ci([s["auc_episodes"] for s in summaries])
     coverage = [s["final_coverage"] for s in summaries if s.get("final_coverage") is not None]
     stats["final_coverage"] = mean_ci(coverage)
@@ -91,6 +95,7 @@ def config_stats(group: Cells) -> dict[str, Any]:
     stats["cpu_s_total"] = sum(s.get("cpu_s") or 0.0 for s in summaries)
     if all("intern_final_success" in s for s in summaries):
         stats["intern_final_success"] = mean_ci([s["intern_final_success"] for s in summaries])
+        stats["intern_late_success"] = mean_ci([s["intern_late_success"] for s in summaries])
         stats["student_intern_gap"] = mean_ci([s["final_success"] - s["intern_final_success"]
                                                for s in summaries])
     return stats
@@ -102,7 +107,8 @@ def _cell(value: Estimate | None, digits: int = 2) -> str:
 
 def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
     """The report's table (see the module docstring)."""
-    head = ("| config | seeds | final success | AUC (episodes) | episodes to sustained 90% "
+    head = ("| config | seeds | final success | success, last 3 evaluations | AUC (episodes) "
+            "| episodes to sustained 90% "
             "| env steps to sustained 90% | wall s to sustained 90% | final coverage | intern final success "
             "| student - intern | episodes | env steps | wall s | CPU s (all seeds) |")
     lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
@@ -111,7 +117,8 @@ def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
         sustained = [_cell(s[f"sustained_{axis}"], 0) if s[f"sustained_{axis}"] is not None
                      else f"{s['sustained_reached']}/{n} seeds reach it" for axis in AXES]
         lines.append(" | ".join([
-            f"| {name}", str(n), _cell(s["final_success"]), _cell(s["auc_episodes"]), *sustained,
+            f"| {name}", str(n), _cell(s["final_success"]), _cell(s["late_success"]),
+            _cell(s["auc_episodes"]), *sustained,
             _cell(s["final_coverage"]), _cell(s.get("intern_final_success")),
             _cell(s.get("student_intern_gap")),
             f"{s['final_episode'].mean:.0f}", f"{s['final_env_steps'].mean:.0f}",
@@ -174,8 +181,8 @@ def _side(groups: dict[str, Cells], name: str, pair: str) -> dict[int, dict[str,
 
 
 def differences_table(differences: dict[str, dict]) -> str:
-    lines = ["| difference (paired by seed) | seeds | final success | AUC (episodes) | final coverage |",
-             "|---|---|---|---|---|"]
+    lines = [f"| difference (paired by seed) | seeds | {' | '.join(PAIRED.values())} |",
+             "|---|---|" + "---|" * len(PAIRED)]
     for name, d in differences.items():
         cells = [name, str(len(d["seeds"])), *(_cell(d[key]) for key in PAIRED)]
         lines.append(f"| {' | '.join(cells)} |")
@@ -278,8 +285,6 @@ def plot_summary(numbers: dict[str, dict[str, Any]], out: Path) -> None:
     _write_png(figure, out)
 
 
-DIFFERENCE_PANELS = (("final_success", "final success"), ("auc_episodes", "AUC over episodes"),
-                     ("final_coverage", "final goal coverage"))
 
 
 def plot_differences(differences: dict[str, dict], out: Path) -> None:
@@ -291,9 +296,9 @@ def plot_differences(differences: dict[str, dict], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     names = list(differences)
-    figure, axes = plt.subplots(1, len(DIFFERENCE_PANELS), sharey=True,
-                                figsize=(4 * len(DIFFERENCE_PANELS), 1.2 + 0.45 * len(names)))
-    for ax, (key, title) in zip(axes, DIFFERENCE_PANELS, strict=True):
+    figure, axes = plt.subplots(1, len(PAIRED), sharey=True,
+                                figsize=(4 * len(PAIRED), 1.2 + 0.45 * len(names)))
+    for ax, (key, title) in zip(axes, PAIRED.items(), strict=True):
         for row, name in enumerate(names):
             estimate, seeds = differences[name][key], differences[name]["per_seed"][key]
             if not estimate.n:

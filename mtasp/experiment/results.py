@@ -37,6 +37,7 @@ from mtasp.trial.plan import evaluation_seeds
 
 SUMMARY = "summary.json"
 THRESHOLD = 0.9
+LATE_EVALUATIONS = 3  # late_success: the mean of this many last evaluations
 METRICS_COLUMNS = ("episode", "trials", "goals_proposed", "coverage", "goal_validity", "student_success",
                    "intern_success", "wall_s", "cpu_s")
 
@@ -122,8 +123,24 @@ def read_results(results: Path) -> list[tuple[dict[str, Any], Rows, Rows]]:
         summary = json.loads(path.read_text())
         config = folder / "config.yaml"
         summary["evaluated_on"] = evaluation_set(config) if config.is_file() else None
-        found.append((summary, _read_numbers(folder / "eval.csv"), _read_numbers(folder / "metrics.csv")))
+        rows = _read_numbers(folder / "eval.csv")
+        summary.update(late_successes(rows))
+        found.append((summary, rows, _read_numbers(folder / "metrics.csv")))
     return found
+
+
+def late_successes(rows: list[dict[str, float]]) -> dict[str, float]:
+    """``late_success`` (and ``intern_late_success``): the mean success of the last
+    :data:`LATE_EVALUATIONS` evaluations. One evaluation on 100 goals moves by about 0.1 from one
+    round to the next while a learner still improves, so this is the end of a run with less noise
+    than ``final_success`` alone (which stays the primary number)."""
+    late = rows[-LATE_EVALUATIONS:]
+    out = {}
+    for key, name in (("success_rate", "late_success"), ("intern_success_rate", "intern_late_success")):
+        values = [row[key] for row in late if key in row]
+        if values:
+            out[name] = sum(values) / len(values)
+    return out
 
 
 def evaluation_set(config_path: Path) -> str:

@@ -97,6 +97,10 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     numbers = json.loads((results / "report.json").read_text())
     rising_stats = numbers["rising"]
     assert rising_stats["final_success"] == {"mean": 1.0, "low": 1.0, "high": 1.0, "n": 5}
+    assert rising_stats["late_success"]["mean"] == pytest.approx((0.95 + 0.92 + 1.0) / 3)
+    assert rising_stats["intern_late_success"]["mean"] == pytest.approx((0.4 + 0.6 + 0.8) / 3)
+    flaky_late = (0.5 + 0.5 + 0.6 + 4 * (0.5 + 0.95 + 0.91)) / 15              # the last 3 evaluations
+    assert numbers["flaky"]["late_success"]["mean"] == pytest.approx(flaky_late)
     assert rising_stats["sustained_episode"]["mean"] == 20
     assert rising_stats["student_intern_gap"]["mean"] == pytest.approx(0.2)
     assert numbers["flaky"]["sustained_reached"] == 4
@@ -107,10 +111,12 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     assert difference["final_success"]["mean"] == pytest.approx(1.0 - (0.6 + 4 * 0.91) / 5)
     assert difference["final_coverage"]["mean"] == pytest.approx(0.04 - 0.02)   # R2: paired by seed too
     assert difference["per_seed"]["final_success"] == pytest.approx([1.0 - 0.6] + [1.0 - 0.91] * 4)
+    assert difference["late_success"]["mean"] == pytest.approx((0.95 + 0.92 + 1.0) / 3 - flaky_late)
     gap = numbers["differences"]["rising.intern - rising"]
     assert (gap["final_success"]["mean"], gap["final_success"]["low"], gap["final_success"]["high"]) \
         == pytest.approx((-0.2, -0.2, -0.2))
     assert gap["final_coverage"]["n"] == 0                                   # an intern proposes no goals
+    assert gap["late_success"]["mean"] == pytest.approx((0.4 + 0.6 + 0.8 - 0.95 - 0.92 - 1.0) / 3)
     with pytest.raises(UserError, match="config 'flaky' has no intern"):
         write_report(results, compare=[("flaky.intern", "rising")])
     table = report.read_text()
