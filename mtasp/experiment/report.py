@@ -44,7 +44,7 @@ if TYPE_CHECKING:
 
 from mtasp.atomic import atomic_write
 from mtasp.errors import UserError
-from mtasp.experiment.results import read_results
+from mtasp.experiment.results import LATE_EVALUATIONS, read_results
 from mtasp.experiment.spec import SCRIPTED
 from mtasp.experiment.stats import Estimate, aggregate, mean_ci
 
@@ -55,7 +55,8 @@ PLOT_FILES = {"episode": "success_vs_episodes.png", "env_steps": "success_vs_env
 DIFFERENCES_PLOT = "differences.png"
 SUSTAINED = "sustained_90"
 # the numbers --compare differences, with their column titles
-PAIRED = {"final_success": "final success", "late_success": "success, last 3 evaluations",
+LATE_TITLE = f"success, last {LATE_EVALUATIONS} evaluations"
+PAIRED = {"final_success": "final success", "late_success": LATE_TITLE,
           "auc_episodes": "AUC (episodes)", "final_coverage": "final coverage"}
 
 Rows = list[dict[str, float]]
@@ -107,7 +108,7 @@ def _cell(value: Estimate | None, digits: int = 2) -> str:
 
 def markdown_table(groups: dict[str, dict[str, Any]]) -> str:
     """The report's table (see the module docstring)."""
-    head = ("| config | seeds | final success | success, last 3 evaluations | AUC (episodes) "
+    head = (f"| config | seeds | final success | {LATE_TITLE} | AUC (episodes) "
             "| episodes to sustained 90% "
             "| env steps to sustained 90% | wall s to sustained 90% | final coverage | intern final success "
             "| student - intern | episodes | env steps | wall s | CPU s (all seeds) |")
@@ -283,8 +284,6 @@ def plot_summary(numbers: dict[str, dict[str, Any]], out: Path) -> None:
     figure.suptitle("At the end of the run (mean, 95% bootstrap CI over seeds)")
     figure.tight_layout()
     _write_png(figure, out)
-
-
 
 
 def plot_differences(differences: dict[str, dict], out: Path) -> None:

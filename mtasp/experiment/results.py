@@ -135,11 +135,9 @@ def late_successes(rows: list[dict[str, float]]) -> dict[str, float]:
     round to the next while a learner still improves, so this is the end of a run with less noise
     than ``final_success`` alone (which stays the primary number)."""
     late = rows[-LATE_EVALUATIONS:]
-    out = {}
-    for key, name in (("success_rate", "late_success"), ("intern_success_rate", "intern_late_success")):
-        values = [row[key] for row in late if key in row]
-        if values:
-            out[name] = sum(values) / len(values)
+    out = {"late_success": sum(row.get("success_rate", 0.0) for row in late) / len(late)}
+    if any("intern_success_rate" in row for row in rows):  # as summarize() reads the intern's rows
+        out["intern_late_success"] = sum(row.get("intern_success_rate", 0.0) for row in late) / len(late)
     return out
 
 
