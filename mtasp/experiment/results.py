@@ -29,6 +29,7 @@ from typing import Any
 from mtasp.atomic import atomic_write, replace_directory, staging_dir
 from mtasp.config.base import from_dict, read_file
 from mtasp.config.run import RunConfig
+from mtasp.errors import UserError
 from mtasp.experiment.spec import Cell
 from mtasp.experiment.stats import auc, sustained_index
 from mtasp.run.goal_dataset import ARCHIVE_NAME, FILE_NAME, archive_goal_dataset
@@ -124,6 +125,9 @@ def read_results(results: Path) -> list[tuple[dict[str, Any], Rows, Rows]]:
         config = folder / "config.yaml"
         summary["evaluated_on"] = evaluation_set(config) if config.is_file() else None
         rows = _read_numbers(folder / "eval.csv")
+        if not rows:  # every finished run evaluates at least once (episode 0): the file is damaged
+            raise UserError(f"{folder / 'eval.csv'} holds no evaluations; move {folder} away and run "
+                            "the grid again to redo the cell")
         summary.update(late_successes(rows))
         found.append((summary, rows, _read_numbers(folder / "metrics.csv")))
     return found

@@ -134,6 +134,17 @@ def test_the_report_of_a_synthetic_grid_has_the_known_numbers(tmp_path: Path) ->
     assert not (results / "differences.png").exists()                     # no stale differences figure
 
 
+def test_a_finished_cell_without_evaluations_is_named_not_divided_by(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    run = _fake_run(tmp_path / "run", [0.0, 0.5])
+    collect(Cell(GridConfig(name="a", teachers=1), 1, None, order=0), run, results / "a" / "seed1")
+    evaluations = results / "a" / "seed1" / "eval.csv"
+    evaluations.write_text(evaluations.read_text().splitlines()[0] + "\n")  # the header alone
+    with pytest.raises(UserError, match=r"eval\.csv holds no evaluations"):
+        read_results(results)
+    assert (results / "a" / "seed1" / "summary.json").is_file()  # nothing of the cell is lost
+
+
 def test_compare_against_another_grid_pairs_by_seed_on_the_same_turns_only(tmp_path: Path) -> None:
     """``--against map=FOLDER``: ``map/CONFIG`` pairs with this grid's cells seed by seed, and a
     pair evaluated on other turns (here another horizon) is refused, naming the seed."""
