@@ -75,6 +75,7 @@ $(BENCH_STAMP): requirements-bench.txt $(STAMP)
 bench: setup $(BENCH_STAMP)
 	mkdir -p $(BENCH_OUT)
 	nice -n 10 $(PY) benchmarks/updates.py --stacked-only --json $(BENCH_OUT)/updates.json
+	nice -n 10 $(PY) benchmarks/allocator.py --json $(BENCH_OUT)/allocator.json
 	nice -n 10 $(PY) benchmarks/distributed.py --lockstep-only --json $(BENCH_OUT)/lockstep.json
 	nice -n 10 $(PY) benchmarks/peers.py --json $(BENCH_OUT)/peers.json
 	nice -n 10 $(PY) benchmarks/startup.py --json $(BENCH_OUT)/startup.json

@@ -6,6 +6,7 @@ import argparse
 
 import torch
 
+from mtasp.learning.allocator import keep_freed_memory
 from mtasp.sdk.context import (
     configure_logging,
     exit_service,
@@ -44,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.log_level)
     # Small batches: intra-op threads would only contend with the other trials' threads.
     torch.set_num_threads(1)
+    keep_freed_memory()  # batched inference: see mtasp/learning/allocator.py
     return run_service("actors", serve(args))
 
 

@@ -20,6 +20,11 @@ of the two alternate, so load from other processes falls on both alike); (2) the
 loop (rollouts, updates, evaluations, and building one simulator per lockstep rollout),
 env steps/s over ``run_algorithm1``'s wall time, 10 FetchReach / 3 driving episodes.
 Target: lockstep >= 3x sequential.
+
+The acting figure also reports each mode's simulator share: the CPU time spent inside the
+task's own methods (step, observe, reset, restore, goals) over the episode's. Lockstep
+batches the policies' forward passes, not the simulators, so ``1 / share`` of the sequential
+mode is the most it can gain (Amdahl): the ratio if acting cost nothing but the simulator.
 """
 
 from __future__ import annotations
@@ -56,6 +61,34 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+SIMULATOR_METHODS = ("reset", "restore", "set_goal", "observe", "step", "achieved_goal", "goal_validity",
+                     "sample_random_goal")
+
+
+class SimulatorClock:
+    """CPU seconds spent inside the simulator methods of the tasks it wraps (instance attributes)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._depth = 0  # a method calling another (step -> observe) is timed once
+
+    def wrap(self, task) -> None:
+        for name in SIMULATOR_METHODS:
+            setattr(task, name, self._timed(getattr(task, name)))
+
+    def _timed(self, method):
+        def timed(*args, **kwargs):
+            self._depth += 1
+            started = time.process_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                self._depth -= 1
+                if self._depth == 0:
+                    self.seconds += time.process_time() - started
+        return timed
+
+
 def acting_rates(preset: str, episodes: int) -> dict:
     """Env steps/s of an episode's rollouts, one after another and in lockstep (same policies, seeds)."""
     import numpy as np
@@ -69,18 +102,27 @@ def acting_rates(preset: str, episodes: int) -> dict:
     task = make_task(config.task)
     learner = MTASPLearner(task.spec, config, success_fn=task.is_success)
     lanes = [make_task(config.task) for _ in range(c.n_teachers * c.goals_per_teacher)]
+    clocks = {"sequential": SimulatorClock(), "lockstep": SimulatorClock()}
+    clocks["sequential"].wrap(task)
+    for lane in lanes:
+        clocks["lockstep"].wrap(lane)  # a lockstep episode plays on its lanes only
     actors = {"sequential": _Actors(learner), "lockstep": _Actors(learner, lanes)}
     steps, wall = {mode: 0 for mode in actors}, {mode: 0.0 for mode in actors}
+    cpu = {mode: 0.0 for mode in actors}
     for episode in range(episodes):
         for mode, actor in actors.items():
             before = _env_steps(learner.counters)
-            started = time.perf_counter()
+            started, started_cpu = time.perf_counter(), time.process_time()
             _play_episode(task, actor, config, episode, np.random.default_rng(episode), [])
             wall[mode] += time.perf_counter() - started
+            cpu[mode] += time.process_time() - started_cpu
             steps[mode] += _env_steps(learner.counters) - before
     rates = {mode: steps[mode] / wall[mode] for mode in actors}
-    return {"preset": preset, "episodes": episodes, "env_steps": steps, "wall_s": wall,
-            "env_steps_per_s": rates, "ratio": rates["lockstep"] / rates["sequential"]}
+    share = {mode: clocks[mode].seconds / cpu[mode] for mode in actors}
+    return {"preset": preset, "episodes": episodes, "env_steps": steps, "wall_s": wall, "cpu_s": cpu,
+            "env_steps_per_s": rates, "ratio": rates["lockstep"] / rates["sequential"],
+            "cpu_ratio": cpu["sequential"] / cpu["lockstep"], "simulator_share": share,
+            "amdahl_ceiling": 1 / share["sequential"]}
 
 
 def _env_steps(counters) -> int:
@@ -104,10 +146,11 @@ def lockstep_section(episodes: int) -> dict:
     for preset, loop_episodes in (("fetch-reach-quick", 10), ("driving-block", 3)):
         acting, whole = acting_rates(preset, episodes), whole_loop_rates(preset, loop_episodes)
         out[preset] = {"acting": acting, "whole_loop": whole}
-        rates = acting["env_steps_per_s"]
+        rates, share = acting["env_steps_per_s"], acting["simulator_share"]["sequential"]
         print(f"  {preset:18s} acting: sequential {rates['sequential']:6.0f}  "
               f"lockstep {rates['lockstep']:6.0f}"
-              f" env steps/s = {acting['ratio']:.2f}x;  whole loop: "
+              f" env steps/s = {acting['ratio']:.2f}x (simulator {share:.0%}"
+              f" of sequential acting: at most {acting['amdahl_ceiling']:.2f}x);  whole loop: "
               f"{whole['runs']['sequential']['env_steps_per_s']:6.0f} vs "
               f"{whole['runs']['lockstep']['env_steps_per_s']:6.0f} = {whole['ratio']:.2f}x", flush=True)
     return out

@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from common import write_json
 
 from mtasp.config import MTASPConfig, load_config
+from mtasp.learning.allocator import keep_freed_memory
 from mtasp.learning.learner import MTASPLearner
 from mtasp.tasks import task_spec
 
@@ -266,6 +267,8 @@ def main() -> int:
     parser.add_argument("--skip-loop", action="store_true", help="only the update figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    # Process-wide, so SB3 runs under the same allocator thresholds as ours (our learners set them anyway).
+    thresholds = keep_freed_memory()
     peak = matmul_gflops()
     print(f"single-thread matmul (256^3, float32): {peak:.1f} GFLOP/s", flush=True)
     updates = update_rates(args.seconds, peak)
@@ -274,7 +277,8 @@ def main() -> int:
         import stable_baselines3
 
         meta = {"machine": platform.processor() or platform.machine(), "torch": torch.__version__,
-                "stable_baselines3": stable_baselines3.__version__, "threads": 1}
+                "stable_baselines3": stable_baselines3.__version__, "threads": 1,
+                "allocator_thresholds": thresholds}
         document = {"meta": meta, "updates": updates, "loops": loops}
         write_json(args.json, document)
     return 0

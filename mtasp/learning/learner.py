@@ -24,6 +24,7 @@ from mtasp.config.algorithm import MTASPConfig
 from mtasp.config.base import from_dict, read_file, save_config, to_dict
 from mtasp.learning import weights
 from mtasp.learning.agents import Agent, concat, future_hindsight, goal_transitions, teacher_transitions
+from mtasp.learning.allocator import keep_freed_memory
 from mtasp.learning.networks import ActionScaler, network_spec
 from mtasp.learning.policy import policy_metadata
 from mtasp.learning.replay import ReplayBuffer, Transitions, transition_fields
@@ -67,6 +68,7 @@ class MTASPLearner:
         # One thread per learner by default: these networks are too small for intra-op
         # parallelism to pay off on shared cores (benchmarks/updates.py).
         torch.set_num_threads(config.torch_threads)
+        keep_freed_memory()  # batched activations would page-fault on every update (allocator.py)
         torch.manual_seed(self.seed)  # network initialisation
         # The learner's own stream: before, SeedSequence(seed).spawn(3)[0] was the very stream
         # the in-process loop played from (its spawn(2)[0]), so hindsight replayed its draws.
