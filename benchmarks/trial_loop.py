@@ -4,11 +4,17 @@ Measures, side by side in one run, with tiny payloads (a few bytes per observati
   1. one trial (one SDK environment, one SDK service actor) through the orchestrator;
   2. the same SDK actor driven over one direct bidi stream (ServiceActorSP.RunTrial) by a
      minimal environment loop, with no orchestrator: one round trip per tick;
-  3. the aggregate rate of 8 concurrent trials through the orchestrator.
-Each process is separate (orchestrator, SDK env+actor app, this driver), as in production.
+  3. the aggregate rate of 8 concurrent trials through the orchestrator;
+  4. the floor of any orchestrator written on Python's grpc.aio: a bare echo server (raw
+     bytes, no protobuf, no logic) on 8 concurrent bidi streams. Its CPU per echoed message
+     is one read and one write; a tick through an orchestrator is two of each (the
+     observation in from the environment and out to the actor, the action back), so twice
+     that is the CPU per tick below which no grpc.aio relay can go on this machine.
+Each process is separate (orchestrator, SDK env+actor app, echo server, this driver), as in
+production.
 
-The three alternate in rounds (``--rounds``), so that load from other processes falls on all
-three alike.
+The four alternate in rounds (``--rounds``), so that load from other processes falls on all
+four alike.
 
 Usage: .venv/bin/python benchmarks/trial_loop.py [--steps 2000] [--trials 8] [--rounds 4] [--json FILE]
 """
@@ -65,6 +71,35 @@ async def serve_app(port: int) -> None:
     context.register_environment(_bench_environment, "bench")
     context.register_actor(_bench_actor, "bench", ["student"])
     await context.serve_all_registered(cogment.ServedEndpoint(port=port))
+
+
+async def serve_echo(port: int) -> None:
+    """(4): a bidi stream that writes back every message it reads, bytes in and bytes out."""
+    async def echo(requests, context):
+        async for message in requests:
+            yield message
+
+    server = grpc.aio.server()
+    server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(
+        "bench.Echo", {"Run": grpc.stream_stream_rpc_method_handler(echo)}),))
+    server.add_insecure_port(f"127.0.0.1:{port}")
+    await server.start()
+    await server.wait_for_termination()
+
+
+async def echo_streams(endpoint: str, streams: int, steps: int) -> None:
+    """``streams`` concurrent bidi streams of ``steps`` echoed messages each (a tick's size)."""
+    async with grpc.aio.insecure_channel(endpoint.removeprefix("grpc://")) as channel:
+        run = channel.stream_stream("/bench.Echo/Run")
+
+        async def one() -> None:
+            call = run()
+            for _ in range(steps):
+                await call.write(b"observation-or-action")
+                await call.read()
+            await call.done_writing()
+
+        await asyncio.gather(*(one() for _ in range(streams)))
 
 
 def _params(app: str, steps: int) -> cogment.TrialParameters:
@@ -144,16 +179,19 @@ class CpuMeter:
         return used
 
 
-async def measure(args: argparse.Namespace, orchestrator: str, app: str,
+async def measure(args: argparse.Namespace, orchestrator: str, app: str, echo: str,
                   pids: dict[str, int]) -> dict[str, float]:
-    """(1), (2) and (3) in ``args.rounds`` alternating rounds (so that a change of load between
-    them falls on all three alike); rates and CPU per tick over all rounds, and each round's."""
+    """(1)-(4) in ``args.rounds`` alternating rounds (so that a change of load between them
+    falls on all four alike); rates and CPU per tick over all rounds, and each round's."""
     await through_orchestrator(orchestrator, app, 50, 1)  # warm up channels and imports
     await direct_stream(app, 50)
+    await echo_streams(echo, 1, 50)
     steps = max(args.steps // args.rounds, 1)
     ticks = {"one": steps + 1, "direct": steps + 1, "many": args.trials * (steps // 2 + 1)}
     seconds = dict.fromkeys(ticks, 0.0)
-    cpu_ms = {f"{name}_{case}": 0.0 for name in pids for case in ("one", "many")}
+    trial_processes = [name for name in pids if name != "echo_server"]
+    cpu_ms = {f"{name}_{case}": 0.0 for name in trial_processes for case in ("one", "many")}
+    floor_ms = 0.0
     rounds = []
     cpu = CpuMeter(pids)
     for _ in range(args.rounds):
@@ -163,21 +201,25 @@ async def measure(args: argparse.Namespace, orchestrator: str, app: str,
         cpu.per_tick_ms(1)
         many = await through_orchestrator(orchestrator, app, steps // 2, args.trials)
         used_many = cpu.per_tick_ms(ticks["many"])
+        await echo_streams(echo, args.trials, steps // 2 + 1)
+        floor = 2 * cpu.per_tick_ms(ticks["many"])["echo_server"]  # two echoes a tick
+        floor_ms += floor / args.rounds
         for case, rate in (("one", one), ("direct", direct), ("many", many)):
             seconds[case] += ticks[case] / rate
-        for name in pids:
+        for name in trial_processes:
             cpu_ms[f"{name}_one"] += used_one[name] / args.rounds
             cpu_ms[f"{name}_many"] += used_many[name] / args.rounds
         rounds.append({"cost_per_tick_vs_direct": round(direct / one, 3),
-                       "orchestrator_cpu_ms_per_tick_concurrent": round(used_many["orchestrator"], 3)})
+                       "orchestrator_cpu_ms_per_tick_concurrent": round(used_many["orchestrator"], 3),
+                       "grpc_relay_floor_cpu_ms_per_tick": round(floor, 3)})
     one, direct, many = (args.rounds * ticks[case] / seconds[case] for case in ("one", "direct", "many"))
     figures: dict = {"orchestrator_ticks_per_s": one, "direct_stream_ticks_per_s": direct,
                      "orchestrator_cost_per_tick_vs_direct": direct / one,
                      f"concurrent_{args.trials}_ticks_per_s": many,
                      f"concurrent_{args.trials}_speedup_vs_one": many / one,
                      "cpu_count": psutil.cpu_count(), "load_average_1min": psutil.getloadavg()[0],
-                     "rounds": rounds}
-    for name in pids:
+                     "grpc_relay_floor_cpu_ms_per_tick": floor_ms, "rounds": rounds}
+    for name in trial_processes:
         figures[f"cpu_ms_per_tick_{name}_one_trial"] = cpu_ms[f"{name}_one"]
         figures[f"cpu_ms_per_tick_{name}_concurrent"] = cpu_ms[f"{name}_many"]
     return figures
@@ -192,14 +234,18 @@ def main() -> int:
     parser.add_argument("--json", type=Path, help="write the figures to this file")
     parser.add_argument("--profile", type=Path, help="run the orchestrator under cProfile, stats to FILE")
     parser.add_argument("--serve-app", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--serve-echo", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.rounds < 1 or args.steps < args.rounds:
         parser.error("--rounds must be >= 1 and at most --steps")
     if args.serve_app:
         asyncio.run(serve_app(args.serve_app))
         return 0
+    if args.serve_echo:
+        asyncio.run(serve_echo(args.serve_echo))
+        return 0
     logs = Path(tempfile.mkdtemp(prefix="trial-loop-"))
-    app_port, orch_port = free_port(), free_port()
+    app_port, orch_port, echo_port = free_port(), free_port(), free_port()
     status = logs / "orchestrator.status"
     app = ServiceProcess("app", python_script(__file__, "--serve-app", str(app_port)), logs)
     profile = ["-m", "cProfile", "-o", str(args.profile)] if args.profile else []
@@ -208,15 +254,18 @@ def main() -> int:
                          f"--lifecycle_port={orch_port}", f"--actor_port={orch_port}",
                          f"--status_file={status}", "--log_level=warning"]
     orchestrator = ServiceProcess("orchestrator", orchestrator_argv, logs)
+    echo = ServiceProcess("echo", python_script(__file__, "--serve-echo", str(echo_port)), logs)
     try:
         app.wait_ready(lambda: port_open(app_port))
+        echo.wait_ready(lambda: port_open(echo_port))
         orchestrator.wait_ready(lambda: status.exists() and "R" in status.read_text())
-        pids = {"orchestrator": orchestrator.pid, "env_and_actor_app": app.pid}
+        pids = {"orchestrator": orchestrator.pid, "env_and_actor_app": app.pid, "echo_server": echo.pid}
         figures = asyncio.run(measure(args, f"grpc://127.0.0.1:{orch_port}", f"grpc://127.0.0.1:{app_port}",
-                                      pids))
+                                      f"grpc://127.0.0.1:{echo_port}", pids))
     finally:
         orchestrator.stop()
         app.stop()
+        echo.stop()
     figures["steps"] = args.steps
     print(f"(1) through the orchestrator, 1 trial : {figures['orchestrator_ticks_per_s']:8.0f} ticks/s")
     print(f"(2) direct bidi stream, no orchestrator: {figures['direct_stream_ticks_per_s']:8.0f} ticks/s")
@@ -232,9 +281,12 @@ def main() -> int:
         + f"; {figures['cpu_count']} CPUs, load average {figures['load_average_1min']:.1f}")
     print(f"    orchestrator CPU per tick, {args.trials} concurrent trials: "
           f"{figures['cpu_ms_per_tick_orchestrator_concurrent']:.2f} ms (target <= {CPU_TARGET_MS} ms)")
-    print("    each round, cost per tick / orchestrator CPU ms per tick at 8 trials: " + ", ".join(
+    floor = figures["grpc_relay_floor_cpu_ms_per_tick"]
+    print(f"(4) floor of a grpc.aio relay, {args.trials} streams: {floor:.2f} ms CPU per tick (two echoes); "
+          f"the orchestrator spends {figures['cpu_ms_per_tick_orchestrator_concurrent'] / floor:.2f}x that")
+    print("    each round, cost per tick / orchestrator CPU ms per tick at 8 trials / floor: " + ", ".join(
         f"{r['cost_per_tick_vs_direct']:.2f}x / {r['orchestrator_cpu_ms_per_tick_concurrent']:.2f}"
-        for r in figures["rounds"]))
+        f" / {r['grpc_relay_floor_cpu_ms_per_tick']:.2f}" for r in figures["rounds"]))
     write_json(args.json, figures)
     return 0
 
