@@ -9,12 +9,14 @@ Measures, side by side in one run, with tiny payloads (a few bytes per observati
      bytes, no protobuf, no logic) on 8 concurrent bidi streams. Its CPU per echoed message
      is one read and one write; a tick through an orchestrator is two of each (the
      observation in from the environment and out to the actor, the action back), so twice
-     that is the CPU per tick below which no grpc.aio relay can go on this machine.
+     that is the CPU per tick below which no grpc.aio relay can go on this machine;
+  5. (2)'s stream through a bare relay (raw bytes forwarded both ways, no protobuf, no logic):
+     the cost per tick of one more hop on grpc.aio, the floor for (1) against (2).
 Each process is separate (orchestrator, SDK env+actor app, echo server, this driver), as in
 production.
 
-The four alternate in rounds (``--rounds``), so that load from other processes falls on all
-four alike.
+The five alternate in rounds (``--rounds``), so that load from other processes falls on all
+five alike.
 
 Usage: .venv/bin/python benchmarks/trial_loop.py [--steps 2000] [--trials 8] [--rounds 4] [--json FILE]
 """
@@ -82,6 +84,35 @@ async def serve_echo(port: int) -> None:
     server = grpc.aio.server()
     server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(
         "bench.Echo", {"Run": grpc.stream_stream_rpc_method_handler(echo)}),))
+    server.add_insecure_port(f"127.0.0.1:{port}")
+    await server.start()
+    await server.wait_for_termination()
+
+
+ACTOR_RUN_TRIAL = "/cogmentAPI.ServiceActorSP/RunTrial"
+
+
+async def serve_relay(port: int, upstream: str) -> None:
+    """(5): every RunTrial stream forwarded to ``upstream`` as raw bytes, both ways."""
+    channel = grpc.aio.insecure_channel(upstream.removeprefix("grpc://"))
+    forward = channel.stream_stream(ACTOR_RUN_TRIAL)
+
+    async def relay(requests, context):
+        call = forward(metadata=tuple((m.key, m.value) for m in context.invocation_metadata()))
+
+        async def pump() -> None:
+            async for message in requests:
+                await call.write(message)
+            await call.done_writing()
+
+        pumping = asyncio.create_task(pump())
+        async for reply in call:
+            yield reply
+        await pumping
+
+    server = grpc.aio.server()
+    server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(
+        "cogmentAPI.ServiceActorSP", {"RunTrial": grpc.stream_stream_rpc_method_handler(relay)}),))
     server.add_insecure_port(f"127.0.0.1:{port}")
     await server.start()
     await server.wait_for_termination()
@@ -179,15 +210,17 @@ class CpuMeter:
         return used
 
 
-async def measure(args: argparse.Namespace, orchestrator: str, app: str, echo: str,
+async def measure(args: argparse.Namespace, orchestrator: str, app: str, echo: str, relay: str,
                   pids: dict[str, int]) -> dict[str, float]:
-    """(1)-(4) in ``args.rounds`` alternating rounds (so that a change of load between them
-    falls on all four alike); rates and CPU per tick over all rounds, and each round's."""
+    """(1)-(5) in ``args.rounds`` alternating rounds (so that a change of load between them
+    falls on all five alike); rates and CPU per tick over all rounds, and each round's."""
     await through_orchestrator(orchestrator, app, 50, 1)  # warm up channels and imports
     await direct_stream(app, 50)
     await echo_streams(echo, 1, 50)
+    await direct_stream(relay, 50)
     steps = max(args.steps // args.rounds, 1)
-    ticks = {"one": steps + 1, "direct": steps + 1, "many": args.trials * (steps // 2 + 1)}
+    ticks = {"one": steps + 1, "direct": steps + 1, "relayed": steps + 1,
+             "many": args.trials * (steps // 2 + 1)}
     seconds = dict.fromkeys(ticks, 0.0)
     trial_processes = [name for name in pids if name != "echo_server"]
     cpu_ms = {f"{name}_{case}": 0.0 for name in trial_processes for case in ("one", "many")}
@@ -198,23 +231,28 @@ async def measure(args: argparse.Namespace, orchestrator: str, app: str, echo: s
         one = await through_orchestrator(orchestrator, app, steps, 1)
         used_one = cpu.per_tick_ms(ticks["one"])
         direct = await direct_stream(app, steps)
+        relayed = await direct_stream(relay, steps)
         cpu.per_tick_ms(1)
         many = await through_orchestrator(orchestrator, app, steps // 2, args.trials)
         used_many = cpu.per_tick_ms(ticks["many"])
         await echo_streams(echo, args.trials, steps // 2 + 1)
         floor = 2 * cpu.per_tick_ms(ticks["many"])["echo_server"]  # two echoes a tick
         floor_ms += floor / args.rounds
-        for case, rate in (("one", one), ("direct", direct), ("many", many)):
+        for case, rate in (("one", one), ("direct", direct), ("relayed", relayed), ("many", many)):
             seconds[case] += ticks[case] / rate
         for name in trial_processes:
             cpu_ms[f"{name}_one"] += used_one[name] / args.rounds
             cpu_ms[f"{name}_many"] += used_many[name] / args.rounds
         rounds.append({"cost_per_tick_vs_direct": round(direct / one, 3),
+                       "bare_relay_cost_per_tick_vs_direct": round(direct / relayed, 3),
                        "orchestrator_cpu_ms_per_tick_concurrent": round(used_many["orchestrator"], 3),
                        "grpc_relay_floor_cpu_ms_per_tick": round(floor, 3)})
-    one, direct, many = (args.rounds * ticks[case] / seconds[case] for case in ("one", "direct", "many"))
+    one, direct, relayed, many = (args.rounds * ticks[case] / seconds[case]
+                                  for case in ("one", "direct", "relayed", "many"))
     figures: dict = {"orchestrator_ticks_per_s": one, "direct_stream_ticks_per_s": direct,
                      "orchestrator_cost_per_tick_vs_direct": direct / one,
+                     "bare_relay_ticks_per_s": relayed,
+                     "bare_relay_cost_per_tick_vs_direct": direct / relayed,
                      f"concurrent_{args.trials}_ticks_per_s": many,
                      f"concurrent_{args.trials}_speedup_vs_one": many / one,
                      "cpu_count": psutil.cpu_count(), "load_average_1min": psutil.getloadavg()[0],
@@ -235,6 +273,7 @@ def main() -> int:
     parser.add_argument("--profile", type=Path, help="run the orchestrator under cProfile, stats to FILE")
     parser.add_argument("--serve-app", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--serve-echo", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--serve-relay", nargs=2, metavar=("PORT", "UPSTREAM"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.rounds < 1 or args.steps < args.rounds:
         parser.error("--rounds must be >= 1 and at most --steps")
@@ -244,8 +283,11 @@ def main() -> int:
     if args.serve_echo:
         asyncio.run(serve_echo(args.serve_echo))
         return 0
+    if args.serve_relay:
+        asyncio.run(serve_relay(int(args.serve_relay[0]), args.serve_relay[1]))
+        return 0
     logs = Path(tempfile.mkdtemp(prefix="trial-loop-"))
-    app_port, orch_port, echo_port = free_port(), free_port(), free_port()
+    app_port, orch_port, echo_port, relay_port = free_port(), free_port(), free_port(), free_port()
     status = logs / "orchestrator.status"
     app = ServiceProcess("app", python_script(__file__, "--serve-app", str(app_port)), logs)
     profile = ["-m", "cProfile", "-o", str(args.profile)] if args.profile else []
@@ -255,22 +297,28 @@ def main() -> int:
                          f"--status_file={status}", "--log_level=warning"]
     orchestrator = ServiceProcess("orchestrator", orchestrator_argv, logs)
     echo = ServiceProcess("echo", python_script(__file__, "--serve-echo", str(echo_port)), logs)
+    relay = ServiceProcess("relay", python_script(__file__, "--serve-relay", str(relay_port),
+                                                  f"127.0.0.1:{app_port}"), logs)
     try:
         app.wait_ready(lambda: port_open(app_port))
         echo.wait_ready(lambda: port_open(echo_port))
+        relay.wait_ready(lambda: port_open(relay_port))
         orchestrator.wait_ready(lambda: status.exists() and "R" in status.read_text())
         pids = {"orchestrator": orchestrator.pid, "env_and_actor_app": app.pid, "echo_server": echo.pid}
-        figures = asyncio.run(measure(args, f"grpc://127.0.0.1:{orch_port}", f"grpc://127.0.0.1:{app_port}",
-                                      f"grpc://127.0.0.1:{echo_port}", pids))
+        endpoints = [f"grpc://127.0.0.1:{port}" for port in (orch_port, app_port, echo_port, relay_port)]
+        figures = asyncio.run(measure(args, *endpoints, pids))
     finally:
         orchestrator.stop()
         app.stop()
         echo.stop()
+        relay.stop()
     figures["steps"] = args.steps
     print(f"(1) through the orchestrator, 1 trial : {figures['orchestrator_ticks_per_s']:8.0f} ticks/s")
     print(f"(2) direct bidi stream, no orchestrator: {figures['direct_stream_ticks_per_s']:8.0f} ticks/s")
     print(f"    cost per tick, (1) vs (2)          : {figures['orchestrator_cost_per_tick_vs_direct']:8.2f}x "
           f"(target <= {COST_TARGET}x)")
+    print(f"(5) (2) through a bare relay           : {figures['bare_relay_ticks_per_s']:8.0f} ticks/s "
+          f"= {figures['bare_relay_cost_per_tick_vs_direct']:.2f}x (2)'s cost per tick: the floor for (1)")
     key = f"concurrent_{args.trials}"
     print(f"(3) {args.trials} concurrent trials, aggregate    : {figures[key + '_ticks_per_s']:8.0f} ticks/s "
           f"= {figures[key + '_speedup_vs_one']:.2f}x one trial")
@@ -284,9 +332,12 @@ def main() -> int:
     floor = figures["grpc_relay_floor_cpu_ms_per_tick"]
     print(f"(4) floor of a grpc.aio relay, {args.trials} streams: {floor:.2f} ms CPU per tick (two echoes); "
           f"the orchestrator spends {figures['cpu_ms_per_tick_orchestrator_concurrent'] / floor:.2f}x that")
-    print("    each round, cost per tick / orchestrator CPU ms per tick at 8 trials / floor: " + ", ".join(
-        f"{r['cost_per_tick_vs_direct']:.2f}x / {r['orchestrator_cpu_ms_per_tick_concurrent']:.2f}"
-        f" / {r['grpc_relay_floor_cpu_ms_per_tick']:.2f}" for r in figures["rounds"]))
+    print("    each round, cost per tick (orchestrator / bare relay) and CPU ms per tick at 8 trials "
+          "(orchestrator / floor): " + ", ".join(
+              f"{r['cost_per_tick_vs_direct']:.2f}x / {r['bare_relay_cost_per_tick_vs_direct']:.2f}x and "
+              f"{r['orchestrator_cpu_ms_per_tick_concurrent']:.2f} / "
+              f"{r['grpc_relay_floor_cpu_ms_per_tick']:.2f}"
+              for r in figures["rounds"]))
     write_json(args.json, figures)
     return 0
 
