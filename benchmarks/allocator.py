@@ -37,11 +37,9 @@ def child(teachers: int, variant: str, updates: int) -> dict:
 
     torch.set_num_threads(1)
     if variant == "default":
-        # The learner sets the thresholds when it is built: mark them as already settled
-        # (not taken), so this process keeps glibc's defaults.
         from mtasp.learning import allocator
 
-        allocator._applied = False
+        allocator.keep_defaults()  # before the learner, which would set the thresholds
     from updates import _teachers
 
     from mtasp.learning.stacked import StackedTD3

@@ -75,21 +75,28 @@ async def serve_app(port: int) -> None:
     await context.serve_all_registered(cogment.ServedEndpoint(port=port))
 
 
+ECHO_RUN = "/bench.Echo/Run"
+ACTOR_RUN_TRIAL = "/cogmentAPI.ServiceActorSP/RunTrial"
+
+
+async def _serve_stream(port: int, method: str, handler) -> None:
+    """Serve one bidi-stream ``method`` ("/Service/Method") on ``port`` with raw bytes in and out."""
+    service, name = method.strip("/").split("/")
+    server = grpc.aio.server()
+    server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(
+        service, {name: grpc.stream_stream_rpc_method_handler(handler)}),))
+    server.add_insecure_port(f"127.0.0.1:{port}")
+    await server.start()
+    await server.wait_for_termination()
+
+
 async def serve_echo(port: int) -> None:
     """(4): a bidi stream that writes back every message it reads, bytes in and bytes out."""
     async def echo(requests, context):
         async for message in requests:
             yield message
 
-    server = grpc.aio.server()
-    server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(
-        "bench.Echo", {"Run": grpc.stream_stream_rpc_method_handler(echo)}),))
-    server.add_insecure_port(f"127.0.0.1:{port}")
-    await server.start()
-    await server.wait_for_termination()
-
-
-ACTOR_RUN_TRIAL = "/cogmentAPI.ServiceActorSP/RunTrial"
+    await _serve_stream(port, ECHO_RUN, echo)
 
 
 async def serve_relay(port: int, upstream: str) -> None:
@@ -110,18 +117,13 @@ async def serve_relay(port: int, upstream: str) -> None:
             yield reply
         await pumping
 
-    server = grpc.aio.server()
-    server.add_generic_rpc_handlers((grpc.method_handlers_generic_handler(
-        "cogmentAPI.ServiceActorSP", {"RunTrial": grpc.stream_stream_rpc_method_handler(relay)}),))
-    server.add_insecure_port(f"127.0.0.1:{port}")
-    await server.start()
-    await server.wait_for_termination()
+    await _serve_stream(port, ACTOR_RUN_TRIAL, relay)
 
 
 async def echo_streams(endpoint: str, streams: int, steps: int) -> None:
     """``streams`` concurrent bidi streams of ``steps`` echoed messages each (a tick's size)."""
     async with grpc.aio.insecure_channel(endpoint.removeprefix("grpc://")) as channel:
-        run = channel.stream_stream("/bench.Echo/Run")
+        run = channel.stream_stream(ECHO_RUN)
 
         async def one() -> None:
             call = run()

@@ -43,6 +43,13 @@ def keep_freed_memory() -> bool:
     return _applied
 
 
+def keep_defaults() -> None:
+    """Leave glibc's thresholds as they are for this process (what ``benchmarks/allocator.py`` and
+    its test compare against): a later :func:`keep_freed_memory` then does nothing."""
+    global _applied
+    _applied = False
+
+
 def _set_thresholds() -> bool:
     name = ctypes.util.find_library("c")
     try:

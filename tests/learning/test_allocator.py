@@ -28,7 +28,7 @@ from mtasp.learning.learner import MTASPLearner
 from mtasp.learning.stacked import StackedTD3
 from mtasp.tasks import task_spec
 if sys.argv[1] == "default":
-    allocator._applied = False  # as if already settled: the learner leaves glibc's defaults alone
+    allocator.keep_defaults()  # before the learner, which would set the thresholds
 n, count = 8, 1024
 overrides = ["task=fetch-reach", "td3.batch_size=256", f"curriculum.n_teachers={n}"]
 config = load_config(MTASPConfig, None, overrides)
