@@ -206,7 +206,8 @@ async def through_orchestrator(orchestrator: str, app: str, steps: int, trials: 
     watcher = asyncio.create_task(watch())
     await asyncio.sleep(0.2)  # the watch stream is open before the first trial can end
     started = time.perf_counter()
-    await asyncio.gather(*(controller.start_trial(trial_id_requested=i, trial_params=_params(app, steps, environment))
+    await asyncio.gather(*(controller.start_trial(trial_id_requested=i,
+                                                  trial_params=_params(app, steps, environment))
                            for i in ids))
     await asyncio.wait_for(ended.wait(), 600)
     elapsed = time.perf_counter() - started
@@ -378,7 +379,8 @@ def main() -> int:
         orchestrator.wait_ready(lambda: status.exists() and "R" in status.read_text())
         pids = {"orchestrator": orchestrator.pid, "env_and_actor_app": app.pid, "echo_server": echo.pid,
                 "minimal_environment": minimal_env.pid, "bare_relay": relay.pid}
-        endpoints = [f"grpc://127.0.0.1:{port}" for port in (orch_port, app_port, echo_port, relay_port, env_port)]
+        ports = (orch_port, app_port, echo_port, relay_port, env_port)
+        endpoints = [f"grpc://127.0.0.1:{port}" for port in ports]
         figures = asyncio.run(measure(args, *endpoints, pids))
     finally:
         for service in services:
@@ -391,7 +393,8 @@ def main() -> int:
     print(f"(5) (2) through a bare relay           : {figures['bare_relay_ticks_per_s']:8.0f} ticks/s "
           f"= {figures['bare_relay_cost_per_tick_vs_direct']:.2f}x (2)'s cost per tick: the floor for (1); "
           f"relay CPU {figures['cpu_ms_per_tick_bare_relay']:.2f} ms a tick")
-    print(f"(6) (1) with (2)'s minimal environment: {figures['minimal_environment_ticks_per_s']:8.0f} ticks/s "
+    print(f"(6) (1) with (2)'s minimal environment: "
+          f"{figures['minimal_environment_ticks_per_s']:8.0f} ticks/s "
           f"= {figures['minimal_environment_cost_per_tick_vs_direct']:.2f}x (2)'s cost per tick, "
           f"{figures['minimal_environment_cost_per_tick_vs_bare_relay']:.2f}x (5)'s; orchestrator CPU "
           f"{figures['cpu_ms_per_tick_orchestrator_minimal_environment']:.2f} ms a tick")
