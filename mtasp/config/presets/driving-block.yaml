@@ -25,6 +25,12 @@ curriculum:
   # The oracle reaches 94.5% of 200 random goals in 300 steps (87.5% in the authors' 251) and a
   # random policy 4.5%; 100 steps (the old value) gave the oracle 18.5%.
   student_steps: 300
+network:
+  # The paper's input: the state vector and the occupancy map (here through the pooled encoder).
+  # Learners that see the vector alone (map_encoder: none) did far better in the 5-seed block grid
+  # (N4 +0.27 [0.19, 0.35] at episode 300, in half the CPU time; docs/results/driving-vector). The map
+  # stays the default because it is the method under test; set none for the stronger learner.
+  map_encoder: pooled
 launcher:
   trials_in_flight: 8
 checkpoint:
