@@ -24,7 +24,9 @@ def preset_description(name: str) -> str:
 def preset_help() -> str:
     """The presets, one a line with what each is for (for ``--help`` epilogs)."""
     lines = ["presets (--preset NAME; every field: mtasp config show --preset NAME):"]
-    lines += [f"  {name:<20} {preset_description(name)}" for name in preset_names()]
+    names = preset_names()
+    width = max(map(len, names), default=0)
+    lines += [f"  {name:<{width}} {preset_description(name)}" for name in names]
     return "\n".join(lines)
 
 

@@ -7,8 +7,9 @@ networks, buffers, curriculum) plus two sections of its own:
 * ``services``: where the services are. An empty endpoint means "start it here" (the
   embedded default); a ``grpc://host:port`` endpoint means "use the one running there".
 
-Presets live in ``mtasp/config/presets/NAME.yaml``; :func:`load_run_config` applies a
-preset, then a YAML file, then ``--set a.b=c`` overrides, and validates the result.
+Presets live in ``mtasp/config/presets/NAME.yaml`` (one may ``extends:`` another);
+:func:`load_run_config` applies a preset, then a YAML file, then ``--set a.b=c`` overrides, and
+validates the result.
 """
 
 from __future__ import annotations
@@ -238,14 +239,27 @@ def preset_names() -> list[str]:
     return sorted(path.stem for path in PRESET_DIR.glob("*.yaml"))
 
 
-def preset_data(name: str) -> dict:
-    """The plain data of preset ``name``; :class:`ConfigError` listing the presets if unknown."""
+def preset_data(name: str, _within: tuple[str, ...] = ()) -> dict:
+    """The plain data of preset ``name``; :class:`ConfigError` listing the presets if unknown.
+
+    A preset may start from another: ``extends: OTHER`` folds its own sections into OTHER's
+    (so a variant states only what it changes, and follows its base's fixes)."""
     path = PRESET_DIR / f"{name}.yaml"
     if not path.is_file():
         close = difflib.get_close_matches(name, preset_names(), n=1)
         hint = f"did you mean '{close[0]}'? " if close else ""
-        raise ConfigError(f"unknown preset '{name}'; {hint}known presets: {', '.join(preset_names())}")
-    return read_file(path)
+        within = f" (extended by preset '{_within[-1]}')" if _within else ""
+        known = ", ".join(preset_names())
+        raise ConfigError(f"unknown preset '{name}'{within}; {hint}known presets: {known}")
+    data = read_file(path)
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"preset '{name}': extends: expected a preset name, got {base!r}")
+    if base == name or base in _within:
+        raise ConfigError(f"preset '{name}': extends: '{base}' extends it in turn (a cycle)")
+    return merge(preset_data(base, (*_within, name)), data)
 
 
 def merge(base: dict, update: dict) -> dict:

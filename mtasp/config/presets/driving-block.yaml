@@ -29,7 +29,8 @@ network:
   # The paper's input: the state vector and the occupancy map (here through the pooled encoder).
   # Learners that see the vector alone (map_encoder: none) did far better in the 5-seed block grid
   # (N4 +0.27 [0.19, 0.35] at episode 300, in half the CPU time; docs/results/driving-vector). The map
-  # stays the default because it is the method under test; set none for the stronger learner.
+  # stays the default because it is the method under test; driving-block-vector is the stronger
+  # learner.
   map_encoder: pooled
 launcher:
   trials_in_flight: 8

@@ -32,8 +32,8 @@ network:
   # The paper's input: the state vector and the occupancy map (here through the pooled encoder).
   # Learners that see the vector alone (map_encoder: none) did better in the 5-seed racetrack grid
   # (N4 +0.10 [0.06, 0.16] at episode 300; docs/results/driving-vector), and a cell costs a third
-  # less. The map stays the default because it is the method under test; set none for the stronger
-  # learner.
+  # less. The map stays the default because it is the method under test; driving-racetrack-vector
+  # is the stronger learner.
   map_encoder: pooled
 launcher:
   trials_in_flight: 8
