@@ -17,11 +17,11 @@ Measures, side by side in one run, with tiny payloads (a few bytes per observati
      (1) pays for the SDK's environment session on every tick and (2) does not; (6) has the
      same two ends as (2) and (5), so (6) against (2) is the orchestrator's own cost per tick,
      and (6) against (5) what its protobuf handling and trial logic add to a bare relay.
-Each process is separate (orchestrator, SDK env+actor app, echo server, this driver), as in
-production.
+Each process is separate (orchestrator, SDK env+actor app, echo server, bare relay, minimal
+environment, this driver), as in production.
 
-The five alternate in rounds (``--rounds``), so that load from other processes falls on all
-five alike.
+The six alternate in rounds (``--rounds``), so that load from other processes falls on all
+six alike.
 
 Usage: .venv/bin/python benchmarks/trial_loop.py [--steps 2000] [--trials 8] [--rounds 4] [--json FILE]
 """
@@ -33,7 +33,6 @@ import asyncio
 import sys
 import tempfile
 import time
-from collections import Counter
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -275,8 +274,7 @@ async def measure(args: argparse.Namespace, orchestrator: str, app: str, echo: s
     trial_processes = ["orchestrator", "env_and_actor_app"]
     cpu_ms = {f"{name}_{case}": 0.0 for name in trial_processes for case in ("one", "many")}
     floor_ms = 0.0
-    minimal_cpu_ms: Counter[str] = Counter()
-    relay_cpu_ms = 0.0
+    relay_cpu_ms = orchestrator_minimal_cpu_ms = minimal_env_cpu_ms = 0.0
     rounds = []
     cpu = CpuMeter(pids)
     for _ in range(args.rounds):
@@ -299,8 +297,8 @@ async def measure(args: argparse.Namespace, orchestrator: str, app: str, echo: s
         for name in trial_processes:
             cpu_ms[f"{name}_one"] += used_one[name] / args.rounds
             cpu_ms[f"{name}_many"] += used_many[name] / args.rounds
-        minimal_cpu_ms += {name: used / args.rounds for name, used in used_minimal.items()
-                           if name in ("orchestrator", "minimal_environment")}
+        orchestrator_minimal_cpu_ms += used_minimal["orchestrator"] / args.rounds
+        minimal_env_cpu_ms += used_minimal["minimal_environment"] / args.rounds
         rounds.append({"cost_per_tick_vs_direct": round(direct / one, 3),
                        "bare_relay_cost_per_tick_vs_direct": round(direct / relayed, 3),
                        "minimal_environment_cost_per_tick_vs_direct": round(direct / minimal, 3),
@@ -316,8 +314,8 @@ async def measure(args: argparse.Namespace, orchestrator: str, app: str, echo: s
                      "minimal_environment_ticks_per_s": minimal,
                      "minimal_environment_cost_per_tick_vs_direct": direct / minimal,
                      "minimal_environment_cost_per_tick_vs_bare_relay": relayed / minimal,
-                     "cpu_ms_per_tick_orchestrator_minimal_environment": minimal_cpu_ms["orchestrator"],
-                     "cpu_ms_per_tick_minimal_environment": minimal_cpu_ms["minimal_environment"],
+                     "cpu_ms_per_tick_orchestrator_minimal_environment": orchestrator_minimal_cpu_ms,
+                     "cpu_ms_per_tick_minimal_environment": minimal_env_cpu_ms,
                      f"concurrent_{args.trials}_ticks_per_s": many,
                      f"concurrent_{args.trials}_speedup_vs_one": many / one,
                      "cpu_count": psutil.cpu_count(), "load_average_1min": psutil.getloadavg()[0],

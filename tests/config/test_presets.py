@@ -2,32 +2,22 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import pytest
 
 import mtasp.config.run as run_config
-from mtasp.config.base import ConfigError
+from mtasp.config.base import ConfigError, to_dict
 from mtasp.config.run import load_run_config
+from mtasp.run.resume import flatten
 
 REPO = Path(__file__).resolve().parents[2]
 # What a grid cell sets beyond its preset: its seed, the grid's evaluation stream, the live intern.
 CELL_ONLY = {"seed", "curriculum.eval_seed", "curriculum.train_intern"}
 
 
-def _flat(data: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in data.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[prefix + key] = value
-    return out
-
-
 def _fields(config) -> dict:
-    return _flat(dataclasses.asdict(config))
+    return flatten(to_dict(config))
 
 
 @pytest.mark.parametrize("task", ["block", "racetrack"])
